@@ -1,0 +1,40 @@
+# Two commands on a fresh machine: `make test` and `make train`.
+# Both create .venv if missing, install torch 2.13.0 (the CPU build on this machine) first and
+# then the project with its dev extra; re-running them is quick (a stamp file records the set-up).
+PY      ?= python3
+VENV    ?= .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed-stamp
+TORCH   ?= torch==2.13.0
+export WANDB_MODE ?= offline
+
+.PHONY: setup test lint train bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q "$(TORCH)"
+	$(BIN)/python -m pip install -q -e ".[dev]"
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+# pytest exit code 5 ("no tests collected") is a failure here, like any non-zero code.
+test: setup
+	$(BIN)/python -m pytest -q
+
+lint: setup
+	$(BIN)/ruff check marl_irs train eval tests
+
+train: setup
+	$(BIN)/python train/sac.py env.n_uav=1
+
+bench: setup
+	$(BIN)/python eval/bench_channel.py
+	$(BIN)/python eval/bench_assignment.py
+	$(BIN)/python eval/bench_env.py
+
+clean:
+	rm -rf $(VENV) outputs multirun .pytest_cache

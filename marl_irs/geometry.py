@@ -1,0 +1,202 @@
+"""Geometry: IRS element positions, railway tracks, train motion and UAV kinematics.
+
+Batch-first torch, metres and seconds, z up (DESIGN.md §2).
+
+* Tracks are polylines on the ground with an arc-length parametrisation; a straight track has
+  two vertices, a curved one is a circular arc sampled densely (:func:`arc_track`). Tracks of a
+  batch share one vertex count (shorter ones are padded by repeating their last vertex).
+* A train is (track index, arc length ``s_m``, signed speed ``v_mps``); past either end of its
+  track it continues along the end segment's direction (no train ever stops or jumps).
+* UAV motion (C6, C7): an action ``(dx, dy, dz)`` in ``[-1, 1]^3`` scaled by ``v_max dt``, the
+  displacement's norm clipped to ``v_max dt``, the altitude clamped to ``[l_min, l_max]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from marl_irs.channel import ChannelParams
+
+
+# ----------------------------------------------------------------------------------------
+# IRS elements
+# ----------------------------------------------------------------------------------------
+def element_offsets(
+    params: ChannelParams | None = None,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str | None = None,
+) -> Tensor:
+    """Offsets ``[N, 3]`` of the elements from the UAV centre (DESIGN.md §2).
+
+    Element ``(i, j)`` is at ``((i - (Nx-1)/2) dx, (j - (Ny-1)/2) dy, 0)``, flat index
+    ``n = i * Ny + j``.
+    """
+    p = params or ChannelParams()
+    i = torch.arange(p.nx, dtype=dtype, device=device) - (p.nx - 1) / 2.0
+    j = torch.arange(p.ny, dtype=dtype, device=device) - (p.ny - 1) / 2.0
+    gi, gj = torch.meshgrid(i * p.dx_m, j * p.dy_m, indexing="ij")
+    return torch.stack([gi.reshape(-1), gj.reshape(-1), torch.zeros(p.n_elements, dtype=dtype, device=device)], -1)
+
+
+def element_positions(uavs: Tensor, params: ChannelParams | None = None) -> Tensor:
+    """Element positions ``[..., U*N, 3]`` of UAVs at ``[..., U, 3]``, numbered UAV by UAV."""
+    off = element_offsets(params, dtype=uavs.dtype, device=uavs.device)
+    pos = uavs.unsqueeze(-2) + off  # [..., U, N, 3]
+    return pos.reshape(*uavs.shape[:-2], uavs.shape[-2] * off.shape[0], 3)
+
+
+# ----------------------------------------------------------------------------------------
+# Tracks
+# ----------------------------------------------------------------------------------------
+def straight_track(start_xy: tuple[float, float], end_xy: tuple[float, float]) -> Tensor:
+    """A straight track from ``start_xy`` to ``end_xy`` as a ``[2, 3]`` polyline (z = 0)."""
+    return torch.tensor([[start_xy[0], start_xy[1], 0.0], [end_xy[0], end_xy[1], 0.0]], dtype=torch.float64)
+
+
+def arc_track(
+    center_xy: tuple[float, float], radius_m: float, start_rad: float, end_rad: float, n_vertices: int = 65
+) -> Tensor:
+    """A circular-arc track (``[n_vertices, 3]`` polyline, z = 0) from ``start_rad`` to ``end_rad``.
+
+    With 65 vertices a 90° arc of radius 1 km deviates from the true circle by < 0.8 m.
+    """
+    t = torch.linspace(start_rad, end_rad, n_vertices, dtype=torch.float64)
+    x = center_xy[0] + radius_m * torch.cos(t)
+    y = center_xy[1] + radius_m * torch.sin(t)
+    return torch.stack([x, y, torch.zeros_like(x)], -1)
+
+
+def pad_polylines(polylines: list[Tensor]) -> Tensor:
+    """Stack polylines of different vertex counts into ``[K, P, 3]`` (repeat the last vertex)."""
+    n = max(int(p.shape[0]) for p in polylines)
+    out = []
+    for p in polylines:
+        if p.shape[0] < 2:
+            raise ValueError("a track needs at least 2 vertices")
+        pad = p[-1:].expand(n - p.shape[0], 3)
+        out.append(torch.cat([p, pad], 0))
+    return torch.stack(out, 0)
+
+
+def cumulative_length(vertices: Tensor) -> Tensor:
+    """Arc length ``[..., P]`` at each vertex of polylines ``[..., P, 3]`` (0 at the first)."""
+    seg = torch.linalg.vector_norm(vertices[..., 1:, :] - vertices[..., :-1, :], dim=-1)
+    return torch.cat([torch.zeros_like(seg[..., :1]), seg.cumsum(-1)], -1)
+
+
+def point_on_track(vertices: Tensor, cum_len: Tensor, s_m: Tensor) -> tuple[Tensor, Tensor]:
+    """Position and unit tangent at arc length ``s_m`` on polylines.
+
+    Args:
+        vertices: ``[..., P, 3]`` (one polyline per train, already gathered).
+        cum_len: ``[..., P]`` from :func:`cumulative_length`.
+        s_m: ``[...]`` arc lengths; outside ``[0, length]`` the end segments are extended.
+
+    Returns:
+        ``(position [..., 3], tangent [..., 3])``.
+    """
+    p = vertices.shape[-2]
+    # segment index k with cum_len[k] <= s < cum_len[k+1]; zero-length (padding) segments skipped
+    k = torch.searchsorted(cum_len.contiguous(), s_m.unsqueeze(-1).contiguous(), right=True).squeeze(-1) - 1
+    seg_len_all = cum_len[..., 1:] - cum_len[..., :-1]
+    # last segment with positive length (padding repeats the final vertex)
+    pos_seg = seg_len_all > 1e-9
+    idx = torch.arange(p - 1, device=vertices.device).expand_as(seg_len_all)
+    last_real = torch.where(pos_seg, idx, torch.zeros_like(idx)).amax(-1)
+    first_real = torch.where(pos_seg, idx, torch.full_like(idx, p)).amin(-1).clamp_max(p - 2)
+    k = torch.minimum(torch.maximum(k, first_real), last_real)
+    a = vertices.gather(-2, k[..., None, None].expand(*k.shape, 1, 3)).squeeze(-2)
+    b = vertices.gather(-2, (k + 1)[..., None, None].expand(*k.shape, 1, 3)).squeeze(-2)
+    s0 = cum_len.gather(-1, k.unsqueeze(-1)).squeeze(-1)
+    seg = b - a
+    seg_len = torch.linalg.vector_norm(seg, dim=-1).clamp_min(1e-9)
+    tangent = seg / seg_len.unsqueeze(-1)
+    pos = a + tangent * (s_m - s0).unsqueeze(-1)
+    return pos, tangent
+
+
+@dataclass
+class TrainState:
+    """Trains of a batch of scenarios.
+
+    Attributes:
+        vertices: ``[B, K, P, 3]`` track polylines.
+        cum_len: ``[B, K, P]`` arc length at each vertex.
+        track_of: ``[B, M]`` long, the track each train runs on.
+        s_m: ``[B, M]`` arc-length position.
+        v_mps: ``[B, M]`` signed speed along the track (negative: towards its start).
+    """
+
+    vertices: Tensor
+    cum_len: Tensor
+    track_of: Tensor
+    s_m: Tensor
+    v_mps: Tensor
+
+    def _gathered(self) -> tuple[Tensor, Tensor]:
+        b, m = self.track_of.shape
+        p = self.vertices.shape[-2]
+        idx = self.track_of[..., None, None].expand(b, m, p, 3)
+        verts = self.vertices.gather(1, idx)
+        cl = self.cum_len.gather(1, self.track_of[..., None].expand(b, m, p))
+        return verts, cl
+
+    def positions(self) -> tuple[Tensor, Tensor]:
+        """``(positions [B, M, 3], velocities [B, M, 3])`` in metres and m/s."""
+        verts, cl = self._gathered()
+        pos, tan = point_on_track(verts, cl, self.s_m)
+        return pos, tan * self.v_mps.unsqueeze(-1)
+
+    def advanced(self, dt_s: float) -> TrainState:
+        """The state ``dt_s`` seconds later."""
+        return TrainState(self.vertices, self.cum_len, self.track_of, self.s_m + self.v_mps * dt_s, self.v_mps)
+
+    def index(self, mask_or_idx: Tensor) -> TrainState:
+        return TrainState(
+            self.vertices[mask_or_idx], self.cum_len[mask_or_idx], self.track_of[mask_or_idx],
+            self.s_m[mask_or_idx], self.v_mps[mask_or_idx],
+        )
+
+    def to(self, dtype: torch.dtype) -> TrainState:
+        return TrainState(self.vertices.to(dtype), self.cum_len.to(dtype), self.track_of, self.s_m.to(dtype), self.v_mps.to(dtype))
+
+
+# ----------------------------------------------------------------------------------------
+# UAV kinematics (C6, C7)
+# ----------------------------------------------------------------------------------------
+def move_uavs(
+    uavs: Tensor, action: Tensor, v_max_mps: float, dt_s: float, l_min_m: float, l_max_m: float
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Apply actions to UAVs.
+
+    Args:
+        uavs: ``[..., U, 3]`` positions.
+        action: ``[..., U, 3]``; clipped to ``[-1, 1]`` (NaN counts as 0), scaled by
+            ``v_max dt``, and the displacement's norm is clipped to ``v_max dt`` (C6).
+        l_min_m, l_max_m: altitude band (C7); the new altitude is clamped into it.
+
+    Returns:
+        ``(new_positions, displacement, left_band)`` where ``left_band [..., U]`` says the
+        unclamped altitude would have left the band.
+    """
+    step = v_max_mps * dt_s
+    a = torch.nan_to_num(action.to(uavs.dtype), nan=0.0).clamp(-1.0, 1.0) * step
+    norm = torch.linalg.vector_norm(a, dim=-1, keepdim=True)
+    a = a * (step / norm.clamp_min(step)).clamp_max(1.0)
+    raw = uavs + a
+    z = raw[..., 2]
+    left = (z < l_min_m) | (z > l_max_m)
+    new = torch.cat([raw[..., :2], z.clamp(l_min_m, l_max_m).unsqueeze(-1)], -1)
+    return new, new - uavs, left
+
+
+def pairwise_distance(uavs: Tensor) -> Tensor:
+    """Distances ``[..., U, U]`` between UAVs (``inf`` on the diagonal)."""
+    diff = uavs.unsqueeze(-2) - uavs.unsqueeze(-3)
+    d = torch.sqrt((diff * diff).sum(-1).clamp_min(1e-12))
+    eye = torch.eye(uavs.shape[-2], dtype=torch.bool, device=uavs.device)
+    return d.masked_fill(eye, math.inf)
