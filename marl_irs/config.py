@@ -184,6 +184,9 @@ class EnvConfig:
         reward: ``"minrate"`` (R̄(k) normalised, band and separation penalties; default) or
             ``"paper"`` (eq. 15).
         r0_bps: minimum rate ``R0`` of C2 (paper reward ends the episode below it).
+        reward_scale_bps: rate that divides R̄(k) in both rewards (``minrate``: R̄(k)/scale,
+            ``paper``: ΔR̄/scale); ``None`` = auto, the mean R̄ of the static SU UAV over one
+            episode of this config's paper layout (:func:`marl_irs.sim.reward_scale`).
     """
 
     n_uav: int = 1
@@ -203,6 +206,7 @@ class EnvConfig:
     assignment_rel_gap: float = 1e-4
     reward: str = "minrate"
     r0_bps: float = 0.0
+    reward_scale_bps: float | None = None
 
     def __post_init__(self) -> None:
         self.validate()
@@ -244,6 +248,8 @@ class EnvConfig:
         check_number(f"{prefix}.assignment_rel_gap", self.assignment_rel_gap, lo=0.0, hi=1.0)
         check_choice(f"{prefix}.reward", self.reward, REWARDS)
         check_number(f"{prefix}.r0_bps", self.r0_bps, lo=0.0, hi=1e15)
+        if self.reward_scale_bps is not None:
+            check_number(f"{prefix}.reward_scale_bps", self.reward_scale_bps, lo=0.0, hi=1e15, lo_open=True)
 
     @property
     def n_elements(self) -> int:

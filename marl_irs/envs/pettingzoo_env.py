@@ -1,0 +1,168 @@
+"""PettingZoo ``ParallelEnv`` front-end: the :class:`marl_irs.sim.Simulator` with ``B = 1``.
+
+Agents ``uav_0 .. uav_{U-1}`` act simultaneously with ``(dx, dy, dz)`` in ``[-1, 1]^3`` and
+share one (cooperative) reward. Observations are float32 vectors (layout:
+:meth:`marl_irs.sim.Simulator.obs_layout`), ``state()`` is the global state for centralised
+critics. Every agent's ``infos`` hold the per-train rates ``"rates"`` ``[M]`` and
+``"min_rate"`` ``R̄(k)`` (bit/s, float32) and ``"elements_per_train"`` ``[M]`` (how many of
+that UAV's elements serve each train). When the episode ends (termination or truncation)
+``agents`` is emptied.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from marl_irs.config import EnvConfig, env_config_from_dict
+from marl_irs.sim import Simulator
+
+__all__ = ["IRSUAVParallelEnv", "build_config"]
+
+_NESTED = ("uav", "train", "channel")
+
+
+def build_config(config: EnvConfig | dict | None = None, **overrides: Any) -> EnvConfig:
+    """An :class:`EnvConfig` from a base (``None`` = the paper's) and keyword overrides.
+
+    Nested sections may be overridden with dicts that are merged into the base's, e.g.
+    ``build_config(n_uav=3, uav={"v_max_mps": 30})``. ``None`` values are ignored.
+    """
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if config is None:
+        config = EnvConfig()
+    base = config.to_dict() if isinstance(config, EnvConfig) else dict(config)
+    if not overrides:
+        return config if isinstance(config, EnvConfig) else env_config_from_dict(base)
+    for key, val in overrides.items():
+        if key in _NESTED and isinstance(val, dict) and isinstance(base.get(key), dict):
+            base[key] = {**base[key], **val}
+        else:
+            base[key] = val
+    if "n_uav" in overrides and "uav" in base and isinstance(base["uav"], dict):
+        start = base["uav"].get("start_m")
+        if start is not None and len(start) != overrides["n_uav"] and "start_m" not in (overrides.get("uav") or {}):
+            base["uav"] = {**base["uav"], "start_m": None}
+    return env_config_from_dict(base)
+
+
+class IRSUAVParallelEnv(ParallelEnv):
+    """UAV-IRS relaying to high-speed trains as a PettingZoo ``ParallelEnv``.
+
+    Args:
+        n_uav, n_train: shortcuts for the config fields (``None``: keep the base config's).
+        config: base :class:`EnvConfig` (``None`` = the paper's case, 1 UAV and 4 trains).
+        render_mode: ``None``, ``"rgb_array"`` (``render()`` returns ``[H, W, 3]`` uint8) or
+            ``"human"`` (draws into a matplotlib window).
+        seed: initial seed of the simulator (``reset(seed=...)`` reseeds).
+        **overrides: any other :class:`EnvConfig` field, nested ones as dicts
+            (``uav={"v_max_mps": 30}``).
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "name": "irs_uav_v0", "render_fps": 4, "is_parallelizable": True}
+
+    def __init__(
+        self,
+        n_uav: int | None = None,
+        n_train: int | None = None,
+        config: EnvConfig | dict | None = None,
+        render_mode: str | None = None,
+        seed: int | None = None,
+        **overrides: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode = {render_mode!r} is not allowed: choose one of {self.metadata['render_modes']} or None")
+        self.cfg = build_config(config, n_uav=n_uav, n_train=n_train, **overrides)
+        self.render_mode = render_mode
+        self.sim = Simulator(self.cfg, 1, seed=seed, record_paths=True)
+        self.possible_agents = [f"uav_{i}" for i in range(self.cfg.n_uav)]
+        self.agents = list(self.possible_agents)
+        self._obs_spaces = {a: spaces.Box(-np.inf, np.inf, (self.sim.obs_dim,), np.float32) for a in self.possible_agents}
+        self._act_spaces = {a: spaces.Box(-1.0, 1.0, (3,), np.float32) for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, (self.sim.state_dim,), np.float32)
+        self._zero_action = np.zeros(3, dtype=np.float32)
+        self._figure = None
+        self.last_step = None
+
+    # ------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._act_spaces[agent]
+
+    # ------------------------------------------------------------------ API
+    def _infos(self) -> dict[str, dict[str, np.ndarray]]:
+        sim = self.sim
+        rates = sim.rates[0].to(torch.float32).numpy()
+        min_rate = np.float32(sim.min_rate[0])
+        split = sim.elements_per_train()[0].to(torch.float32).numpy()
+        return {
+            a: {"rates": rates.copy(), "min_rate": min_rate, "elements_per_train": split[i]}
+            for i, a in enumerate(self.possible_agents)
+        }
+
+    def _obs(self, obs: torch.Tensor) -> dict[str, np.ndarray]:
+        arr = obs[0].to(torch.float32).numpy()
+        return {a: arr[i] for i, a in enumerate(self.possible_agents)}
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Start an episode. ``options={"scenario": Scenario}`` replays given initial conditions."""
+        scenario = (options or {}).get("scenario")
+        obs = self.sim.reset(seed=seed, scenario=scenario)
+        self.agents = list(self.possible_agents)
+        self.last_step = None
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(obs), self._infos()
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        if not self.agents:
+            return {}, {}, {}, {}, {}
+        unknown = set(actions) - set(self.possible_agents)
+        if unknown:
+            raise ValueError(f"actions for unknown agents {sorted(unknown)}: agents are {self.possible_agents}")
+        act = np.stack([np.asarray(actions.get(a, self._zero_action), dtype=np.float32).reshape(3) for a in self.possible_agents])
+        out = self.sim.step(torch.from_numpy(act).unsqueeze(0))
+        self.last_step = out
+        agents = self.agents
+        obs = self._obs(out.obs)
+        r = float(out.reward[0])
+        term = bool(out.terminated[0])
+        trunc = bool(out.truncated[0])
+        infos = self._infos()
+        rewards = dict.fromkeys(agents, r)
+        terms = dict.fromkeys(agents, term)
+        truncs = dict.fromkeys(agents, trunc)
+        obs = {a: obs[a] for a in agents}
+        infos = {a: infos[a] for a in agents}
+        if term or trunc:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terms, truncs, infos
+
+    def state(self) -> np.ndarray:
+        return self.sim.global_state()[0].to(torch.float32).numpy()
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            return None
+        from marl_irs.envs.render import render_frame, show_frame
+
+        frame = render_frame(self.sim, 0)
+        if self.render_mode == "rgb_array":
+            return frame
+        self._figure = show_frame(frame, self._figure, pause_s=1.0 / self.metadata["render_fps"])
+        return None
+
+    def close(self) -> None:
+        if self._figure is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._figure)
+            self._figure = None

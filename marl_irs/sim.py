@@ -1,0 +1,510 @@
+"""The simulator core: batched torch state and step, shared by every front-end.
+
+One :class:`Simulator` holds ``B`` independent scenarios (base station, ``U`` UAV-IRS, ``M``
+trains) as tensors and advances all of them per call. The PettingZoo front-end is the
+simulator with ``B = 1``; the TorchRL front-end wraps it with ``batch_size=[B]``; the
+controllers read its state. Physics is not written here: it is called from
+:mod:`marl_irs.geometry` (train motion, UAV kinematics C6/C7), :mod:`marl_irs.channel`
+(weights and rates) and :mod:`marl_irs.assignment` (element-to-train assignment).
+
+Slot ``k = 1 .. horizon`` (DESIGN.md §1), in this order:
+
+1. the trains advance ``dt`` along their tracks (:meth:`TrainState.advanced`);
+2. each UAV applies its action ``(dx, dy, dz)`` in ``[-1, 1]^3`` scaled by ``v_max dt``,
+   displacement norm clipped to ``v_max dt`` (C6), altitude clamped into the band (C7)
+   (:func:`marl_irs.geometry.move_uavs`); then the separation rule (``hard``: moves that
+   would bring two UAVs closer than ``min_separation_m`` are cancelled);
+3. the channel weights ``w[b, n, m]`` of all UAVs' elements (:func:`channel_weights`);
+4. the joint assignment of all elements (``cfg.assignment``);
+5. the train rates ``R_m(k)`` and ``R̄(k) = min_m R_m(k)``;
+6. the shared reward and the termination / truncation flags.
+
+Rewards (``cfg.reward``; docs/reward.md explains the choice):
+
+* ``minrate`` (default): ``R̄(k)/scale - band_penalty * #UAVs whose action pushed them out of
+  the band - separation_penalty * #pairs closer than min_separation_m`` (``penalty`` mode).
+  The return is ``sum_k R̄(k)/scale`` minus penalties, so maximising it maximises the
+  objective ``sum_k R̄(k)``. Never terminates; episodes end by truncation at the horizon.
+* ``paper`` (eq. 15): ``-1`` and terminate if a UAV's action left the altitude band; else
+  ``0`` and terminate if ``R̄(k) < R̄(k-1)`` or ``R̄(k) < R0``; else ``(R̄(k) - R̄(k-1))/scale``
+  (``0`` if equal). ``R̄(0)`` is computed at reset at the initial positions. Set
+  ``reward_scale_bps=1`` for the growth in bit/s.
+
+``scale`` is ``cfg.reward_scale_bps`` or, if ``None``, :func:`reward_scale` (mean R̄ of the
+static SU UAV over one episode of this config's paper layout).
+
+Observation of agent ``u`` (``[B, U, obs_dim]``, float, O(1); :meth:`Simulator.obs_layout`)::
+
+    own position (3) | BS (3) | trains x, y (2M) | trains vx, vy (2M) |
+    other UAVs in index order (3(U-1)) | t / horizon (1) | log(1 + R̄(k) / scale) (1)
+
+positions ``(p - area_centre) / L`` with ``L`` the larger half-extent of ``area_m`` (x, y),
+altitudes mapped to ``[-1, 1]`` over the band, velocities divided by ``max(train speed, 1)``.
+The global state for centralised critics is all UAVs (3U) followed by the shared part.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from marl_irs.channel import element_weights, rates_from_weights, train_rates
+from marl_irs.config import EnvConfig
+from marl_irs.geometry import TrainState, move_uavs, pairwise_distance, point_on_track
+from marl_irs.scenario import Scenario, make_scenarios, paper_scenario
+
+__all__ = [
+    "Simulator",
+    "StepOutput",
+    "assign",
+    "channel_weights",
+    "reward_scale",
+    "slot_rates",
+]
+
+
+# ----------------------------------------------------------------------------------------
+# one slot's physics: channel -> assignment -> rates (the single code path)
+# ----------------------------------------------------------------------------------------
+def channel_weights(cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor) -> Tensor:
+    """Assignment weights ``[..., U*N, M]`` of ``cfg``'s channel and rate model
+    (:func:`marl_irs.channel.element_weights`)."""
+    return element_weights(bs, uavs, trains, cfg.channel, cfg.rate_model)
+
+
+def _solver():
+    try:
+        from marl_irs.assignment import solve
+    except ImportError:  # pragma: no cover - development stand-in until assignment.py lands
+        return _standin_solve
+    return solve
+
+
+@dataclass
+class _StandinAssignment:
+    train_of: Tensor
+
+
+def _standin_solve(weights: Tensor, method: str = "exact", **_: object) -> _StandinAssignment:  # pragma: no cover
+    n, m = weights.shape[-2:]
+    idx = torch.arange(n, device=weights.device) % m
+    return _StandinAssignment(idx.expand(weights.shape[:-1]).clone())
+
+
+def assign(
+    weights: Tensor, method: str, *, rel_gap: float = 0.0, seed: int | None = None
+) -> Tensor:
+    """``train_of [..., N]`` (long) from :func:`marl_irs.assignment.solve` for weights ``[..., N, M]``.
+
+    Batch dimensions are flattened; ``exact`` is solved instance by instance (CP-SAT),
+    the other methods in one batched call.
+    """
+    solve = _solver()
+    n, m = weights.shape[-2:]
+    batch = weights.shape[:-2]
+    if len(batch) == 0:
+        kw = {"rel_gap": rel_gap} if method == "exact" else {"seed": seed}
+        return solve(weights, method, **kw).train_of.long()
+    flat = weights.reshape(-1, n, m)
+    if method == "exact":
+        out = torch.stack([solve(w, "exact", rel_gap=rel_gap).train_of.long() for w in flat])
+    else:
+        out = solve(flat, method, seed=seed).train_of.long()
+    return out.reshape(*batch, n)
+
+
+def slot_rates(
+    cfg: EnvConfig,
+    bs: Tensor,
+    uavs: Tensor,
+    trains: Tensor,
+    *,
+    method: str | None = None,
+    seed: int | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Train rates ``[..., M]`` (bit/s) and the assignment ``train_of [..., U*N]`` of one slot.
+
+    Args:
+        bs ``[..., 3]``, uavs ``[..., U, 3]``, trains ``[..., M, 3]`` (broadcastable batches).
+        method: assignment method (default ``cfg.assignment``).
+        seed: seed of the ``random`` assignment.
+    """
+    method = method or cfg.assignment
+    w = channel_weights(cfg, bs, uavs, trains)
+    train_of = assign(w, method, rel_gap=cfg.assignment_rel_gap, seed=seed)
+    if cfg.rate_model == "coherent" and cfg.phase_bits is not None:
+        rates = train_rates(bs, uavs, trains, train_of, cfg.channel, "coherent", cfg.phase_bits)
+    else:
+        rates = rates_from_weights(w, train_of, cfg.channel, cfg.rate_model)
+    return rates, train_of
+
+
+@functools.lru_cache(maxsize=64)
+def _paper_template(cfg: EnvConfig, dtype: torch.dtype, device: str) -> Scenario:
+    """The paper scenario of ``cfg`` (B = 1), computed once per process (its schedule search
+    takes ~0.1 s). Never mutated: callers expand or clone it."""
+    return paper_scenario(cfg, 1, dtype, device)
+
+
+@functools.lru_cache(maxsize=64)
+def reward_scale(cfg: EnvConfig) -> float:
+    """The rate (bit/s) that normalises R̄ in the rewards.
+
+    ``cfg.reward_scale_bps`` if set; else the mean R̄(k), k = 1..horizon, of the static SU UAV
+    (the default start of the paper layout) on this config's paper layout with the ``fast``
+    assignment, floored at ``1e-9 * bandwidth`` (so it is never 0). Computed once per config.
+    """
+    if cfg.reward_scale_bps is not None:
+        return float(cfg.reward_scale_bps)
+    c = dataclasses.replace(cfg, layout="paper", uav=dataclasses.replace(cfg.uav, start_m=None))
+    sc = _paper_template(c, torch.float64, "cpu")
+    tr = sc.trains
+    ks = torch.arange(1, c.horizon + 1, dtype=torch.float64)
+    total = 0.0
+    for chunk in ks.split(2048):
+        n = chunk.shape[0]
+        s = tr.s_m + tr.v_mps * (chunk[:, None] * c.dt_s)  # [n, M]
+        t = TrainState(
+            tr.vertices.expand(n, -1, -1, -1), tr.cum_len.expand(n, -1, -1), tr.track_of.expand(n, -1), s,
+            tr.v_mps.expand(n, -1),
+        )
+        pos, _ = t.positions()
+        rates, _ = slot_rates(c, sc.bs_m.expand(n, 3), sc.uav_start_m.expand(n, -1, -1), pos, method="fast")
+        total += float(rates.amin(-1).sum())
+    mean = total / c.horizon
+    return max(mean, 1e-9 * c.channel.bandwidth_hz)
+
+
+# ----------------------------------------------------------------------------------------
+# the simulator
+# ----------------------------------------------------------------------------------------
+@dataclass
+class StepOutput:
+    """What one :meth:`Simulator.step` returns (all batched over ``B``).
+
+    Attributes:
+        obs: ``[B, U, obs_dim]`` observations after the step.
+        reward: ``[B]`` shared (cooperative) reward.
+        terminated: ``[B]`` bool, a terminal state of the MDP (paper reward's terminations).
+        truncated: ``[B]`` bool, the horizon was reached (and the slot did not terminate).
+        rates: ``[B, M]`` train rates ``R_m(k)`` in bit/s.
+        min_rate: ``[B]`` ``R̄(k) = min_m R_m(k)`` in bit/s.
+        train_of: ``[B, U*N]`` long, the train each element serves.
+        left_band: ``[B, U]`` bool, the action pushed the UAV out of the altitude band (clamped).
+        separation_violations: ``[B]`` long, UAV pairs closer than ``min_separation_m``.
+        penalty: ``[B]`` the penalties included in ``reward`` (reward units, ``>= 0``).
+    """
+
+    obs: Tensor
+    reward: Tensor
+    terminated: Tensor
+    truncated: Tensor
+    rates: Tensor
+    min_rate: Tensor
+    train_of: Tensor
+    left_band: Tensor
+    separation_violations: Tensor
+    penalty: Tensor
+
+    @property
+    def done(self) -> Tensor:
+        return self.terminated | self.truncated
+
+
+def _count_violations(uavs: Tensor, dmin: float) -> Tensor:
+    """Pairs of UAVs closer than ``dmin``: ``[..., U, 3] -> [...]`` long."""
+    d = pairwise_distance(uavs)
+    return (d < dmin).sum((-1, -2)) // 2
+
+
+def _hard_separation(old: Tensor, new: Tensor, dmin: float) -> Tensor:
+    """Cancel the moves (back to ``old``) of UAVs that would end closer than ``dmin`` to another.
+
+    Repeated until no moved UAV violates (at most ``U`` rounds); pairs that were already
+    too close and did not move stay as they are.
+    """
+    n_uav = old.shape[-2]
+    moved = torch.ones(old.shape[:-1], dtype=torch.bool, device=old.device)
+    for _ in range(n_uav):  # each round cancels >= 1 more move or changes nothing (no host sync)
+        pos = torch.where(moved.unsqueeze(-1), new, old)
+        close = pairwise_distance(pos) < dmin
+        cancel = (close & (moved.unsqueeze(-1) | moved.unsqueeze(-2))).any(-1) & moved
+        moved = moved & ~cancel
+    return torch.where(moved.unsqueeze(-1), new, old)
+
+
+class Simulator:
+    """``B`` scenarios of one :class:`EnvConfig`, stepped together.
+
+    Args:
+        cfg: the scenario configuration.
+        batch_size: number of environments ``B``.
+        device, dtype: of all state tensors (float32 default).
+        seed: seed of the simulator's ``torch.Generator`` (random layouts, random assignment);
+            ``None``: a nondeterministic seed. :meth:`reset` with ``seed`` reseeds it.
+        record_paths: keep ``path [B, horizon+1, U, 3]`` (UAV positions per slot, for rendering).
+
+    State (read freely, replace only through :meth:`reset` / :meth:`step`): ``bs [B,3]``,
+    ``uav [B,U,3]``, ``trains`` (:class:`TrainState`), ``t [B]`` (slots done), ``min_rate [B]``
+    (R̄ of the last slot; R̄(0) after reset), ``rates [B,M]``, ``train_of [B,U*N]``,
+    ``scale [B]`` (reward scale, bit/s), ``done [B]``.
+    """
+
+    def __init__(
+        self,
+        cfg: EnvConfig,
+        batch_size: int,
+        *,
+        device: torch.device | str = "cpu",
+        dtype: torch.dtype = torch.float32,
+        seed: int | None = None,
+        record_paths: bool = False,
+    ) -> None:
+        if not isinstance(cfg, EnvConfig):
+            raise TypeError(f"cfg must be an EnvConfig, got {type(cfg).__name__}")
+        if int(batch_size) < 1:
+            raise ValueError(f"batch_size = {batch_size} must be >= 1")
+        self.cfg = cfg
+        self.batch_size = int(batch_size)
+        self.device = torch.device(device)
+        self.dtype = dtype
+        self.n_uav = cfg.n_uav
+        self.n_train = cfg.n_train
+        self.n_elements = cfg.n_elements
+        self.horizon = cfg.horizon
+        self.record_paths = record_paths
+        self.generator = torch.Generator()
+        if seed is None:
+            self.generator.seed()
+        else:
+            self.generator.manual_seed(int(seed))
+        self.reward_scale_bps = reward_scale(cfg)
+
+        # observation normalisation constants
+        x0, x1, y0, y1 = cfg.area_m
+        half = max(0.5 * (x1 - x0), 0.5 * (y1 - y0))
+        lo, hi = cfg.uav.l_min_m, cfg.uav.l_max_m
+        kw = {"dtype": dtype, "device": self.device}
+        self._centre = torch.tensor([0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (lo + hi)], **kw)
+        self._inv = torch.tensor([1.0 / half, 1.0 / half, 2.0 / (hi - lo)], **kw)
+        self._inv_v = 1.0 / max(cfg.train.speed_mps, 1.0)
+        u = self.n_uav
+        self._others = torch.tensor([[j for j in range(u) if j != i] for i in range(u)], dtype=torch.long, device=self.device)
+        self.obs_dim = 3 + 3 + 4 * self.n_train + 3 * (u - 1) + 2
+        self.state_dim = 3 * u + 3 + 4 * self.n_train + 2
+        self._paper = _paper_template(cfg, dtype, str(self.device)) if cfg.layout == "paper" else None
+        self._arange = torch.arange(self.batch_size, device=self.device)
+        self.reset()
+
+    # ------------------------------------------------------------------ scenarios / reset
+    def sample_scenarios(self, n: int) -> Scenario:
+        """``n`` initial conditions of ``cfg.layout`` (random ones from the simulator's generator)."""
+        if self._paper is not None:
+            p = self._paper
+            t = p.trains
+            trains = TrainState(
+                t.vertices.expand(n, -1, -1, -1), t.cum_len.expand(n, -1, -1), t.track_of.expand(n, -1),
+                t.s_m.expand(n, -1), t.v_mps.expand(n, -1),
+            )
+            return Scenario(p.bs_m.expand(n, -1), p.uav_start_m.expand(n, -1, -1), trains)
+        return make_scenarios(self.cfg, n, self.generator, self.dtype, self.device)
+
+    def reset(self, mask: Tensor | None = None, seed: int | None = None, scenario: Scenario | None = None) -> Tensor:
+        """Start new episodes in the environments of ``mask`` (``[B]`` bool; ``None`` = all).
+
+        Args:
+            mask: environments to reset; the others keep their state.
+            seed: reseed the generator first (reproducible random layouts).
+            scenario: initial conditions to use instead of sampling (batch = number reset).
+
+        Returns:
+            the observation ``[B, U, obs_dim]`` of all environments.
+        """
+        if seed is not None:
+            self.generator.manual_seed(int(seed))
+        full = mask is None or bool(torch.as_tensor(mask).all())
+        if full:
+            idx = None
+            n = self.batch_size
+        else:
+            mask = torch.as_tensor(mask, dtype=torch.bool, device=self.device).reshape(self.batch_size)
+            idx = mask.nonzero().squeeze(-1)
+            n = int(idx.numel())
+            if n == 0:
+                return self.observation()
+        sc = scenario if scenario is not None else self.sample_scenarios(n)
+        if sc.batch_size != n:
+            raise ValueError(f"scenario has batch {sc.batch_size}, {n} environments are being reset")
+        from marl_irs.scenario import scenario_to
+
+        sc = scenario_to(sc, self.dtype, self.device)
+        tv, tcl = _gather_tracks(sc.trains)
+        pos0, tan0 = point_on_track(tv, tcl, sc.trains.s_m)
+        rates0, train_of0 = slot_rates(self.cfg, sc.bs_m, sc.uav_start_m, pos0, seed=self._assign_seed())
+        if full:
+            self.bs = sc.bs_m.clone()
+            self.uav = sc.uav_start_m.clone()
+            self.trains = TrainState(*(x.clone() for x in dataclasses.astuple(sc.trains)))
+            self._tv, self._tcl = tv.contiguous(), tcl.contiguous()
+            self._tpos, self._tvel = pos0, tan0 * sc.trains.v_mps.unsqueeze(-1)
+            self.t = torch.zeros(self.batch_size, dtype=torch.long, device=self.device)
+            self.rates = rates0
+            self.min_rate = rates0.amin(-1)
+            self.train_of = train_of0
+            self.scale = torch.full((self.batch_size,), self.reward_scale_bps, dtype=self.dtype, device=self.device)
+            self.done = torch.zeros(self.batch_size, dtype=torch.bool, device=self.device)
+            if self.record_paths:
+                self.path = torch.zeros(self.batch_size, self.horizon + 1, self.n_uav, 3, dtype=self.dtype, device=self.device)
+                self.path[:, 0] = self.uav
+        else:
+            self.bs[idx] = sc.bs_m
+            self.uav[idx] = sc.uav_start_m
+            tr = self.trains
+            sv = sc.trains
+            p_have, p_new = tr.vertices.shape[-2], sv.vertices.shape[-2]
+            if p_new != p_have:
+                raise ValueError(f"scenario tracks have {p_new} vertices, the simulator's have {p_have}")
+            tr.vertices[idx] = sv.vertices
+            tr.cum_len[idx] = sv.cum_len
+            tr.track_of[idx] = sv.track_of
+            tr.s_m[idx] = sv.s_m
+            tr.v_mps[idx] = sv.v_mps
+            self._tv[idx] = tv
+            self._tcl[idx] = tcl
+            self._tpos = self._tpos.index_put((idx,), pos0)
+            self._tvel = self._tvel.index_put((idx,), tan0 * sv.v_mps.unsqueeze(-1))
+            self.t[idx] = 0
+            self.rates[idx] = rates0
+            self.min_rate[idx] = rates0.amin(-1)
+            self.train_of[idx] = train_of0
+            self.done[idx] = False
+            if self.record_paths:
+                self.path[idx] = 0.0
+                self.path[idx, 0] = sc.uav_start_m
+        return self.observation()
+
+    def _assign_seed(self) -> int | None:
+        if self.cfg.assignment != "random":
+            return None
+        return int(torch.randint(0, 2**31 - 1, (1,), generator=self.generator))
+
+    # ------------------------------------------------------------------ step
+    def train_kinematics(self) -> tuple[Tensor, Tensor]:
+        """Train positions ``[B, M, 3]`` and velocities ``[B, M, 3]`` now."""
+        return self._tpos, self._tvel
+
+    def _update_trains(self) -> None:
+        pos, tan = point_on_track(self._tv, self._tcl, self.trains.s_m)
+        self._tpos, self._tvel = pos, tan * self.trains.v_mps.unsqueeze(-1)
+
+    def step(self, action: Tensor) -> StepOutput:
+        """Advance every environment one slot with UAV actions ``[B, U, 3]`` (any real values;
+        clipped to ``[-1, 1]``, NaN = 0)."""
+        cfg, ucfg = self.cfg, self.cfg.uav
+        b, u = self.batch_size, self.n_uav
+        action = torch.as_tensor(action, device=self.device).to(self.dtype).reshape(b, u, 3)
+        # 1. trains
+        self.trains = self.trains.advanced(cfg.dt_s)
+        self._update_trains()
+        tpos = self._tpos
+        # 2. UAVs (C6, C7) and separation
+        old = self.uav
+        new, _, left = move_uavs(old, action, ucfg.v_max_mps, cfg.dt_s, ucfg.l_min_m, ucfg.l_max_m)
+        penalty = ucfg.band_penalty * left.sum(-1).to(self.dtype)
+        if u > 1 and ucfg.separation != "none":
+            if ucfg.separation == "hard":
+                new = _hard_separation(old, new, ucfg.min_separation_m)
+            n_viol = _count_violations(new, ucfg.min_separation_m)
+            if ucfg.separation == "penalty":
+                penalty = penalty + ucfg.separation_penalty * n_viol.to(self.dtype)
+        else:
+            n_viol = torch.zeros(b, dtype=torch.long, device=self.device)
+        self.uav = new
+        # 3-5. channel, assignment, rates
+        rates, train_of = slot_rates(cfg, self.bs, new, tpos, seed=self._assign_seed())
+        min_rate = rates.amin(-1)
+        # 6. reward and flags
+        if cfg.reward == "minrate":
+            reward = min_rate / self.scale - penalty
+            terminated = torch.zeros(b, dtype=torch.bool, device=self.device)
+        else:
+            prev = self.min_rate
+            out = left.any(-1)
+            fell = (min_rate < prev) | (min_rate < cfg.r0_bps)
+            grew = torch.where(min_rate > prev, (min_rate - prev) / self.scale, torch.zeros_like(min_rate))
+            reward = torch.where(out, torch.full_like(min_rate, -1.0), torch.where(fell, torch.zeros_like(min_rate), grew))
+            if u > 1 and ucfg.separation == "penalty":
+                sep = ucfg.separation_penalty * n_viol.to(self.dtype)
+                reward = reward - sep
+                penalty = sep + torch.where(out, torch.ones_like(min_rate), torch.zeros_like(min_rate))
+            else:
+                penalty = torch.where(out, torch.ones_like(min_rate), torch.zeros_like(min_rate))
+            terminated = out | fell
+        self.t = self.t + 1
+        truncated = (self.t >= self.horizon) & ~terminated
+        self.done = self.done | terminated | truncated
+        self.rates, self.min_rate, self.train_of = rates, min_rate, train_of
+        if self.record_paths:
+            self.path[self._arange, self.t.clamp_max(self.horizon)] = new
+        return StepOutput(
+            obs=self.observation(), reward=reward, terminated=terminated, truncated=truncated,
+            rates=rates, min_rate=min_rate, train_of=train_of, left_band=left,
+            separation_violations=n_viol, penalty=penalty,
+        )
+
+    # ------------------------------------------------------------------ observations
+    def _shared(self) -> tuple[Tensor, Tensor]:
+        """Normalised UAV positions ``[B, U, 3]`` and the part common to all agents ``[B, S]``."""
+        b = self.batch_size
+        tpos, tvel = self.train_kinematics()
+        own = (self.uav - self._centre) * self._inv
+        bs = (self.bs - self._centre) * self._inv
+        tr = ((tpos[..., :2] - self._centre[:2]) * self._inv[:2]).reshape(b, -1)
+        tv = (tvel[..., :2] * self._inv_v).reshape(b, -1)
+        tail = torch.stack([self.t.to(self.dtype) / self.horizon, torch.log1p(self.min_rate / self.scale)], -1)
+        return own, torch.cat([bs, tr, tv], -1), tail
+
+    def observation(self) -> Tensor:
+        """``[B, U, obs_dim]``: see the module docstring and :meth:`obs_layout`."""
+        own, shared, tail = self._shared()
+        b, u = self.batch_size, self.n_uav
+        parts = [own, shared.unsqueeze(1).expand(b, u, shared.shape[-1])]
+        if u > 1:
+            parts.append(own[:, self._others].reshape(b, u, 3 * (u - 1)))
+        parts.append(tail.unsqueeze(1).expand(b, u, 2))
+        return torch.cat(parts, -1)
+
+    def global_state(self) -> Tensor:
+        """``[B, state_dim]``: all UAVs (3U), BS, trains, velocities, t/horizon, log(1 + R̄/scale)."""
+        own, shared, tail = self._shared()
+        return torch.cat([own.reshape(self.batch_size, -1), shared, tail], -1)
+
+    def obs_layout(self) -> dict[str, slice]:
+        """Slices of the per-agent observation vector."""
+        m, u = self.n_train, self.n_uav
+        names = [("own_position", 3), ("bs", 3), ("train_xy", 2 * m), ("train_vxy", 2 * m),
+                 ("other_uavs", 3 * (u - 1)), ("time", 1), ("min_rate", 1)]
+        out, i = {}, 0
+        for name, k in names:
+            out[name] = slice(i, i + k)
+            i += k
+        return out
+
+    def elements_per_train(self) -> Tensor:
+        """``[B, U, M]`` long: how many of each UAV's elements serve each train now."""
+        b, u, m = self.batch_size, self.n_uav, self.n_train
+        to = self.train_of.reshape(b, u, -1)
+        return torch.zeros(b, u, m, dtype=torch.long, device=self.device).scatter_add_(-1, to, torch.ones_like(to))
+
+
+def _gather_tracks(trains: TrainState) -> tuple[Tensor, Tensor]:
+    """Each train's own polyline ``[B, M, P, 3]`` and arc lengths ``[B, M, P]``."""
+    b, m = trains.track_of.shape
+    p = trains.vertices.shape[-2]
+    verts = trains.vertices.gather(1, trains.track_of[..., None, None].expand(b, m, p, 3))
+    cl = trains.cum_len.gather(1, trains.track_of[..., None].expand(b, m, p))
+    return verts, cl
