@@ -1,0 +1,5 @@
+# No logger: metrics only in summary.json and the checkpoints.
+backend: none
+project: marl-irs
+mode: disabled
+progress: false

@@ -1,0 +1,63 @@
+# Multi-agent SAC on the UAV-IRS environment: `python train/sac.py [overrides]`.
+# Validated into marl_irs.training.config.TrainConfig (unknown keys and bad values fail fast).
+defaults:
+  - env: paper            # scenario group: paper | random | multi | realistic (configs/env/)
+  - logger: wandb         # wandb (offline) | csv | tensorboard | none (configs/logger/)
+  - _self_
+  - preset: null          # optional budget preset applied last: quick (tests) (configs/preset/)
+
+env:
+  backend: batched        # batched: IRSUAVBatchedEnv (fast) | pettingzoo: PettingZooWrapper(IRSUAVParallelEnv)
+  num_envs: 64            # parallel environments (pettingzoo: serial copies)
+
+seed: 0                   # one seed fixes env sampling, exploration, initialisation and updates
+threads: 0                # torch CPU threads (0 = torch default)
+resume: null              # run directory (or checkpoint) to continue exactly where it stopped
+stop_after_batches: null  # stop after this many batches in this process (simulates a killed run)
+
+network:
+  hidden: 256             # units per hidden layer (actor and critics)
+  depth: 2                # hidden layers
+  activation: relu        # relu | tanh | elu
+  share_params: true      # one actor / one critic shared by all UAVs (parameter sharing)
+  centralised_critic: true  # each UAV's Q sees every UAV's observation and action (CTDE)
+
+optim:
+  lr_actor: 3.0e-4
+  lr_critic: 3.0e-4
+  lr_alpha: 3.0e-4
+  gamma: 0.99             # discount
+  tau: 0.005              # SoftUpdate rate of the target critics
+  alpha_init: 0.2         # initial entropy temperature (tuned automatically, target entropy -3 per UAV)
+  batch_size: 256         # transitions per gradient step
+  updates_per_frame: 0.025  # gradient steps per collected env-step (UTD); 64 per batch of 2560
+  max_grad_norm: 10.0     # gradient-norm clipping (0 = off)
+
+collector:
+  total_frames: 600000    # env-steps in the whole run
+  frames_per_batch: null  # null = num_envs * horizon (one episode per env per batch)
+  init_random_frames: 10240  # uniformly random actions first (4 batches)
+
+buffer:
+  capacity: 300000        # transitions in the replay buffer (TensorDictReplayBuffer + LazyTensorStorage)
+  in_checkpoint: true     # save the buffer with each checkpoint, for an exact resume
+
+eval:
+  every_batches: 25       # evaluate every N batches (0 = only at the end)
+  random_scenarios: 4     # held-out random-layout scenarios besides the paper scenario
+  scenario_seed: 2024     # seed of the held-out scenarios (disjoint from training seeds)
+  assignment: exact       # assignment used in evaluation: exact (CP-SAT) | fast | equal | random
+  oracle: true            # DP oracle on the paper scenario (1 UAV) for the optimality gap
+  figure: true            # trajectory figure at each evaluation (PNG + wandb/tensorboard image)
+
+checkpoint:
+  every_batches: 50       # periodic checkpoints (0 = final only)
+
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

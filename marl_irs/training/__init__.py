@@ -1,0 +1,14 @@
+"""Reusable parts of ``train/sac.py``: validated config, SAC modules, env builders,
+checkpoints, loggers, evaluation and policy loading (:func:`load_policy`)."""
+
+from marl_irs.training.config import TrainConfig, train_config_from_dict
+
+
+def load_policy(run_dir):  # noqa: ANN001, ANN201 - thin lazy re-export
+    """See :func:`marl_irs.training.policy.load_policy`."""
+    from marl_irs.training.policy import load_policy as _load
+
+    return _load(run_dir)
+
+
+__all__ = ["TrainConfig", "load_policy", "train_config_from_dict"]

@@ -1,0 +1,235 @@
+"""Typed, validated training configuration (``configs/sac.yaml`` and its groups).
+
+:func:`train_config_from_dict` turns the Hydra node into :class:`TrainConfig`, whose ``env``
+is a validated :class:`marl_irs.config.EnvConfig`. The env node may carry two front-end keys
+that are not part of the scenario: ``backend`` (``batched`` | ``pettingzoo``) and
+``num_envs``. Unknown keys and out-of-range values raise :class:`ConfigError` naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from marl_irs._validate import ConfigError, check_choice, check_number
+from marl_irs.config import EnvConfig, env_config_from_dict
+
+BACKENDS = ("batched", "pettingzoo")
+LOGGERS = ("wandb", "csv", "tensorboard", "none")
+ACTIVATIONS = ("relu", "tanh", "elu")
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Actor and critic MLPs (``torchrl.modules.MultiAgentMLP``)."""
+
+    hidden: int = 256  #: units per hidden layer
+    depth: int = 2  #: hidden layers
+    activation: str = "relu"  #: relu | tanh | elu
+    share_params: bool = True  #: one network for all UAVs (parameter sharing)
+    centralised_critic: bool = True  #: critics see every UAV's observation and action
+
+    def validate(self, p: str) -> None:
+        check_number(f"{p}.hidden", self.hidden, lo=1, hi=8192, integer=True)
+        check_number(f"{p}.depth", self.depth, lo=0, hi=16, integer=True)
+        check_choice(f"{p}.activation", self.activation, ACTIVATIONS)
+        for name in ("share_params", "centralised_critic"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{p}.{name} = {getattr(self, name)!r} must be true or false")
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """SAC loss and optimisers."""
+
+    lr_actor: float = 3e-4
+    lr_critic: float = 3e-4
+    lr_alpha: float = 3e-4
+    gamma: float = 0.99  #: discount
+    tau: float = 0.005  #: target-network soft-update rate (SoftUpdate)
+    alpha_init: float = 0.2  #: initial entropy temperature
+    batch_size: int = 256  #: transitions per gradient step
+    updates_per_frame: float = 0.025  #: gradient steps per collected env-step (UTD ratio)
+    max_grad_norm: float = 10.0  #: gradient clipping (0 = off)
+
+    def validate(self, p: str) -> None:
+        for name in ("lr_actor", "lr_critic", "lr_alpha"):
+            check_number(f"{p}.{name}", getattr(self, name), lo=0.0, hi=1.0, lo_open=True)
+        check_number(f"{p}.gamma", self.gamma, lo=0.0, hi=1.0)
+        check_number(f"{p}.tau", self.tau, lo=0.0, hi=1.0, lo_open=True)
+        check_number(f"{p}.alpha_init", self.alpha_init, lo=0.0, hi=100.0, lo_open=True)
+        check_number(f"{p}.batch_size", self.batch_size, lo=1, hi=1_000_000, integer=True)
+        check_number(f"{p}.updates_per_frame", self.updates_per_frame, lo=0.0, hi=64.0, lo_open=True)
+        check_number(f"{p}.max_grad_norm", self.max_grad_norm, lo=0.0, hi=1e6)
+
+
+@dataclass(frozen=True)
+class CollectorConfig:
+    """Data collection (``torchrl.collectors.Collector``)."""
+
+    total_frames: int = 600_000  #: env-steps to collect in the whole run
+    frames_per_batch: int | None = None  #: None = num_envs * horizon (one episode per env)
+    init_random_frames: int = 10_240  #: uniformly random actions first
+
+    def validate(self, p: str) -> None:
+        check_number(f"{p}.total_frames", self.total_frames, lo=1, hi=1e12, integer=True)
+        if self.frames_per_batch is not None:
+            check_number(f"{p}.frames_per_batch", self.frames_per_batch, lo=1, hi=1e9, integer=True)
+        check_number(f"{p}.init_random_frames", self.init_random_frames, lo=0, hi=1e12, integer=True)
+
+
+@dataclass(frozen=True)
+class BufferConfig:
+    """Replay buffer (``TensorDictReplayBuffer`` over ``LazyTensorStorage``)."""
+
+    capacity: int = 300_000  #: transitions kept
+    in_checkpoint: bool = True  #: save the buffer with checkpoints (exact resume)
+
+    def validate(self, p: str) -> None:
+        check_number(f"{p}.capacity", self.capacity, lo=1, hi=1e9, integer=True)
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Evaluation on fixed held-out scenarios, deterministic actions."""
+
+    every_batches: int = 20  #: evaluate every this many collected batches (0 = only at the end)
+    random_scenarios: int = 4  #: held-out random-layout scenarios besides the paper one
+    scenario_seed: int = 2024  #: seed of the held-out scenarios (never used for training)
+    assignment: str = "exact"  #: assignment method during evaluation
+    oracle: bool = True  #: compute the DP oracle on the paper scenario (1 UAV) for the gap
+    figure: bool = True  #: trajectory figure at each evaluation
+
+    def validate(self, p: str) -> None:
+        check_number(f"{p}.every_batches", self.every_batches, lo=0, hi=1e9, integer=True)
+        check_number(f"{p}.random_scenarios", self.random_scenarios, lo=0, hi=10_000, integer=True)
+        check_number(f"{p}.scenario_seed", self.scenario_seed, lo=0, hi=2**62, integer=True)
+        check_choice(f"{p}.assignment", self.assignment, ("exact", "fast", "equal", "random"))
+
+
+@dataclass(frozen=True)
+class CheckpointConfig:
+    every_batches: int = 50  #: periodic checkpoint interval in batches (0 = final only)
+
+    def validate(self, p: str) -> None:
+        check_number(f"{p}.every_batches", self.every_batches, lo=0, hi=1e9, integer=True)
+
+
+@dataclass(frozen=True)
+class LoggerConfig:
+    """Logging through TorchRL's loggers."""
+
+    backend: str = "wandb"  #: wandb | csv | tensorboard | none
+    project: str = "marl-irs"  #: wandb project
+    mode: str = "offline"  #: wandb mode: offline (default, sync later) | online | disabled
+    progress: bool = True  #: tqdm progress bar
+
+    def validate(self, p: str) -> None:
+        check_choice(f"{p}.backend", self.backend, LOGGERS)
+        check_choice(f"{p}.mode", self.mode, ("offline", "online", "disabled"))
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything ``train/sac.py`` needs."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    backend: str = "batched"  #: env.backend: batched (IRSUAVBatchedEnv) | pettingzoo (wrapped ParallelEnv)
+    num_envs: int = 64  #: env.num_envs: parallel environments
+    seed: int = 0
+    threads: int = 0  #: torch threads (0 = torch's default)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    buffer: BufferConfig = field(default_factory=BufferConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    resume: str | None = None  #: run directory or checkpoint file to continue from
+    stop_after_batches: int | None = None  #: stop early (tests: simulate a killed run)
+
+    def __post_init__(self) -> None:
+        check_choice("env.backend", self.backend, BACKENDS)
+        check_number("env.num_envs", self.num_envs, lo=1, hi=1_000_000, integer=True)
+        check_number("seed", self.seed, lo=0, hi=2**62, integer=True)
+        check_number("threads", self.threads, lo=0, hi=1024, integer=True)
+        for name in ("network", "optim", "collector", "buffer", "eval", "checkpoint", "logger"):
+            getattr(self, name).validate(name)
+        if self.stop_after_batches is not None:
+            check_number("stop_after_batches", self.stop_after_batches, lo=1, hi=1e12, integer=True)
+
+    @property
+    def frames_per_batch(self) -> int:
+        return self.collector.frames_per_batch or self.num_envs * self.env.horizon
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def fingerprint(self) -> str:
+        """Hash of everything that fixes parameter shapes and the learning problem.
+
+        Checkpoints store it; resuming refuses a checkpoint whose fingerprint differs (another
+        env, network or optimiser configuration). Budgets, logging and eval are excluded.
+        """
+        keep = {
+            "env": self.env.to_dict(),
+            "backend": self.backend,
+            "num_envs": self.num_envs,
+            "network": dataclasses.asdict(self.network),
+            "optim": dataclasses.asdict(self.optim),
+            "frames_per_batch": self.frames_per_batch,
+            "buffer_capacity": self.buffer.capacity,
+        }
+        return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+_SECTIONS = {
+    "network": NetworkConfig,
+    "optim": OptimConfig,
+    "collector": CollectorConfig,
+    "buffer": BufferConfig,
+    "eval": EvalConfig,
+    "checkpoint": CheckpointConfig,
+    "logger": LoggerConfig,
+}
+_IGNORED = {"hydra", "preset"}
+
+
+def _section(cls: type, data: Any, name: str) -> Any:
+    data = dict(data or {})
+    allowed = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ConfigError(f"{name} has unknown key(s) {unknown}: allowed keys are {sorted(allowed)}")
+    try:
+        return cls(**data)
+    except TypeError as e:  # pragma: no cover - guarded by the key check
+        raise ConfigError(f"{name}: {e}") from None
+
+
+def train_config_from_dict(data: Any) -> TrainConfig:
+    """Build a :class:`TrainConfig` from the Hydra config (dict or OmegaConf node)."""
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(data, DictConfig):
+            data = OmegaConf.to_container(data, resolve=True)
+    except ImportError:  # pragma: no cover
+        pass
+    data = {k: v for k, v in dict(data).items() if k not in _IGNORED}
+    env_node = dict(data.pop("env", {}) or {})
+    backend = env_node.pop("backend", "batched")
+    num_envs = env_node.pop("num_envs", 64)
+    kwargs: dict[str, Any] = {"env": env_config_from_dict(env_node, "env"), "backend": backend, "num_envs": num_envs}
+    allowed = {f.name for f in fields(TrainConfig)} - {"env", "backend", "num_envs"}
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ConfigError(f"unknown top-level key(s) {unknown}: allowed keys are {sorted(allowed | {'env'})}")
+    for k, v in data.items():
+        kwargs[k] = _section(_SECTIONS[k], v, k) if k in _SECTIONS else v
+    if kwargs.get("logger") is None:
+        kwargs["logger"] = LoggerConfig()
+    return TrainConfig(**kwargs)

@@ -1,0 +1,180 @@
+"""Evaluation during and after training: fixed held-out scenarios, deterministic actions.
+
+The held-out set is the paper scenario plus ``eval.random_scenarios`` random layouts drawn
+from ``eval.scenario_seed`` (never a training seed). Every episode runs the full horizon with
+the ``eval.assignment`` method (exact by default) and the ``minrate`` bookkeeping (no early
+termination), so ``sum_min_rate_bps`` is the paper's objective ``sum_k R̄(k)``. The learned
+policy is compared with the static (SU) and random controllers, and on the paper scenario with
+the DP oracle when ``eval.oracle`` is set and there is one UAV.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torch import Tensor
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from marl_irs.config import EnvConfig
+from marl_irs.controllers import (
+    Controller,
+    OracleController,
+    RolloutResult,
+    StaticController,
+    rollout,
+)
+from marl_irs.sim import Simulator
+from marl_irs.training.config import TrainConfig
+
+log = logging.getLogger(__name__)
+
+
+class PolicyController(Controller):
+    """A TorchRL actor reading ``("uav", "observation")`` as a controller (deterministic actions)."""
+
+    name = "policy"
+
+    def __init__(self, actor: torch.nn.Module) -> None:
+        self.actor = actor
+
+    def act(self, sim: Simulator) -> Tensor:
+        obs = sim.observation().to(torch.float32)
+        b, u = obs.shape[:2]
+        td = TensorDict({"uav": TensorDict({"observation": obs}, batch_size=(b, u))}, batch_size=(b,))
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            self.actor(td)
+        return td.get(("uav", "action")).to(sim.dtype)
+
+
+class RandomController(Controller):
+    """The random policy: actions uniform in ``[-1, 1]^3`` per UAV and slot, from its own seed."""
+
+    name = "random"
+
+    def __init__(self, seed: int = 0) -> None:
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def act(self, sim: Simulator) -> Tensor:
+        a = torch.rand(sim.batch_size, sim.n_uav, 3, generator=self.generator, dtype=torch.float64) * 2 - 1
+        return a.to(device=sim.device, dtype=sim.dtype)
+
+
+def eval_config(cfg: EnvConfig, assignment: str, layout: str) -> EnvConfig:
+    """The evaluation variant of a training env config (full horizons, given assignment)."""
+    return cfg.replace(assignment=assignment, layout=layout, reward="minrate")
+
+
+class Evaluator:
+    """Evaluate policies on the held-out scenarios of a :class:`TrainConfig`.
+
+    Baselines (static, random and, for one UAV, the oracle on the paper scenario) are run once,
+    at construction; :meth:`run` rolls the policy out on the same scenarios.
+    """
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        self.cfg = cfg
+        ev = cfg.eval
+        self.sims = {"paper": Simulator(eval_config(cfg.env, ev.assignment, "paper"), 1, seed=ev.scenario_seed)}
+        if ev.random_scenarios > 0:
+            rcfg = eval_config(cfg.env, ev.assignment, "random")
+            self.sims["random"] = Simulator(rcfg, ev.random_scenarios, seed=ev.scenario_seed)
+        self.baselines = {
+            "static": self.run_controller(StaticController()),
+            "random": self.run_controller(RandomController(seed=ev.scenario_seed)),
+        }
+        if ev.oracle and cfg.env.n_uav == 1:
+            # planned with the fast assignment on the grid, replayed with the eval assignment
+            oracle = OracleController(method="fast")
+            self.baselines["oracle"] = {"paper": rollout(self.sims["paper"], oracle, seed=ev.scenario_seed)}
+
+    def run_controller(self, controller: Controller) -> dict[str, RolloutResult]:
+        """One full episode of ``controller`` on every held-out scenario set."""
+        return {k: rollout(sim, controller, seed=self.cfg.eval.scenario_seed) for k, sim in self.sims.items()}
+
+    @staticmethod
+    def _summarise(prefix: str, runs: dict[str, RolloutResult]) -> dict[str, float]:
+        m: dict[str, float] = {}
+        objective = torch.cat([r.objective for r in runs.values()])
+        m[f"{prefix}/sum_min_rate_bps"] = float(objective.mean())
+        m[f"{prefix}/mean_min_rate_bps"] = float(objective.mean()) / max(
+            1, next(iter(runs.values())).min_rate.shape[0]
+        )
+        for where, r in runs.items():
+            m[f"{prefix}/{where}/sum_min_rate_bps"] = float(r.objective.mean())
+        return m
+
+    def run(self, actor: torch.nn.Module) -> tuple[dict[str, float], np.ndarray | None]:
+        """Metrics ``eval/<method>/...`` for the policy and the baselines, and a trajectory figure."""
+        runs = self.run_controller(PolicyController(actor))
+        metrics = self._summarise("eval/policy", runs)
+        for name, b in self.baselines.items():
+            metrics.update(self._summarise(f"eval/{name}", b))
+        pol = metrics["eval/policy/paper/sum_min_rate_bps"]
+        metrics["eval/policy/over_static"] = pol / max(metrics["eval/static/paper/sum_min_rate_bps"], 1e-30)
+        if "oracle" in self.baselines:
+            metrics["eval/policy/oracle_fraction"] = pol / max(metrics["eval/oracle/paper/sum_min_rate_bps"], 1e-30)
+        figure = None
+        if self.cfg.eval.figure:
+            shown = {"policy": runs["paper"], "static": self.baselines["static"]["paper"]}
+            if "oracle" in self.baselines:
+                shown["oracle"] = self.baselines["oracle"]["paper"]
+            figure = trajectory_figure(self.sims["paper"], shown)
+        return metrics, figure
+
+
+def trajectory_figure(sim: Simulator, runs: dict[str, RolloutResult]) -> np.ndarray:
+    """Top view, altitude and R̄(k) of the first env's episodes, as an RGB ``uint8`` array."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    bs = sim.bs[0].double().cpu().numpy()
+    ax = axes[0]
+    ax.plot(*bs[:2], "k^", ms=9, label="BS")
+    verts = sim.trains.vertices[0].double().cpu().numpy()
+    for k in range(verts.shape[0]):
+        ax.plot(verts[k, :, 0], verts[k, :, 1], color="0.6", lw=1)
+    for name, r in runs.items():
+        p = r.positions[:, 0].cpu().numpy()  # [K+1, U, 3] of the first env
+        for u in range(p.shape[1]):
+            ax.plot(p[:, u, 0], p[:, u, 1], "-", label=name if u == 0 else None)
+            ax.plot(p[0, u, 0], p[0, u, 1], "o", color="k", ms=3)
+        axes[1].plot(p[:, :, 2], label=name)
+        axes[2].plot(np.arange(1, r.min_rate.shape[0] + 1), r.min_rate[:, 0].cpu().numpy(), label=name)
+    x0, x1, y0, y1 = sim.cfg.area_m
+    ax.set_xlim(x0 - 300, x1 + 300)
+    ax.set_ylim(min(y0, -50) - 100, y1 + 100)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("top view (paper scenario)")
+    ax.legend(fontsize=7)
+    axes[1].set_xlabel("slot k")
+    axes[1].set_ylabel("altitude [m]")
+    axes[2].set_xlabel("slot k")
+    axes[2].set_ylabel("R̄(k) [bit/s]")
+    axes[2].legend(fontsize=7)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80)
+    plt.close(fig)
+    buf.seek(0)
+    img = plt.imread(buf)
+    return (img[..., :3] * 255).astype(np.uint8)
+
+
+def save_figure(image: np.ndarray, path: Path) -> None:
+    """Write an RGB array as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    plt.imsave(path, image)

@@ -1,0 +1,119 @@
+"""SAC building blocks for the ``"uav"`` agent group: actor, twin critics, loss, target updates.
+
+Everything is TorchRL: ``MultiAgentMLP`` (parameter sharing and centralised critics are its
+``share_params`` / ``centralized`` switches), a ``TanhNormal`` ``ProbabilisticActor`` on
+``[-1, 1]^3`` per UAV, ``SACLoss`` with two Q networks and ``SoftUpdate``.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import Bounded, Composite
+from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+from torchrl.objectives import SACLoss, SoftUpdate
+
+from marl_irs.training.config import NetworkConfig, OptimConfig
+
+GROUP = "uav"
+OBS = (GROUP, "observation")
+ACTION = (GROUP, "action")
+ACTION_DIM = 3
+_ACT = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
+
+
+def action_spec(n_uav: int) -> Composite:
+    """The unbatched multi-agent action spec: ``("uav", "action")`` in ``[-1, 1]^(U x 3)``."""
+    return Composite({GROUP: Composite({"action": Bounded(-1.0, 1.0, shape=(n_uav, ACTION_DIM))}, shape=(n_uav,))})
+
+
+class _Concat(nn.Module):
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        return torch.cat([obs, act], -1)
+
+
+def make_actor(obs_dim: int, n_uav: int, net: NetworkConfig) -> ProbabilisticActor:
+    """Per-UAV Gaussian policy squashed by tanh to ``[-1, 1]^3``.
+
+    Reads ``("uav", "observation")`` ``[..., U, obs_dim]``, writes ``("uav", "action")``
+    and ``("uav", "action_log_prob")``. Deterministic mode (evaluation) is the tanh of the mean.
+    """
+    mlp = MultiAgentMLP(
+        n_agent_inputs=obs_dim,
+        n_agent_outputs=2 * ACTION_DIM,
+        n_agents=n_uav,
+        centralized=False,
+        share_params=net.share_params,
+        depth=net.depth,
+        num_cells=net.hidden,
+        activation_class=_ACT[net.activation],
+    )
+    module = TensorDictModule(
+        nn.Sequential(mlp, NormalParamExtractor()), in_keys=[OBS], out_keys=[(GROUP, "loc"), (GROUP, "scale")]
+    )
+    return ProbabilisticActor(
+        module,
+        spec=action_spec(n_uav),
+        in_keys=[(GROUP, "loc"), (GROUP, "scale")],
+        out_keys=[ACTION],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": -1.0, "high": 1.0},
+        return_log_prob=True,
+        log_prob_key=(GROUP, "action_log_prob"),
+    )
+
+
+def make_critic(obs_dim: int, n_uav: int, net: NetworkConfig) -> TensorDictSequential:
+    """Q(o, a) per UAV; centralised = each UAV's Q sees all UAVs' observations and actions."""
+    mlp = MultiAgentMLP(
+        n_agent_inputs=obs_dim + ACTION_DIM,
+        n_agent_outputs=1,
+        n_agents=n_uav,
+        centralized=net.centralised_critic,
+        share_params=net.share_params,
+        depth=net.depth,
+        num_cells=net.hidden,
+        activation_class=_ACT[net.activation],
+    )
+    return TensorDictSequential(
+        TensorDictModule(_Concat(), in_keys=[OBS, ACTION], out_keys=[(GROUP, "obs_action")]),
+        TensorDictModule(mlp, in_keys=[(GROUP, "obs_action")], out_keys=[(GROUP, "state_action_value")]),
+    )
+
+
+def make_loss(
+    actor: ProbabilisticActor, critic: TensorDictSequential, n_uav: int, optim: OptimConfig
+) -> tuple[SACLoss, SoftUpdate]:
+    """``SACLoss`` (twin Q, target entropy ``-3`` per UAV) on the group keys, and its ``SoftUpdate``."""
+    loss = SACLoss(
+        actor_network=actor,
+        qvalue_network=critic,
+        num_qvalue_nets=2,
+        loss_function="l2",
+        alpha_init=optim.alpha_init,
+        delay_qvalue=True,
+        target_entropy=-float(ACTION_DIM),
+        action_spec=action_spec(n_uav),
+    )
+    loss.set_keys(
+        action=ACTION,
+        reward=(GROUP, "reward"),
+        done=(GROUP, "done"),
+        terminated=(GROUP, "terminated"),
+        state_action_value=(GROUP, "state_action_value"),
+        log_prob=(GROUP, "action_log_prob"),
+    )
+    loss.make_value_estimator(gamma=optim.gamma)
+    return loss, SoftUpdate(loss, tau=optim.tau)
+
+
+def make_optimizer(loss: SACLoss, optim: OptimConfig) -> torch.optim.Adam:
+    """One Adam with a parameter group per part (actor, critics, temperature), each its own lr."""
+    return torch.optim.Adam(
+        [
+            {"params": list(loss.actor_network_params.flatten_keys().values()), "lr": optim.lr_actor},
+            {"params": list(loss.qvalue_network_params.flatten_keys().values()), "lr": optim.lr_critic},
+            {"params": [loss.log_alpha], "lr": optim.lr_alpha},
+        ]
+    )

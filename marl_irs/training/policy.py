@@ -1,0 +1,45 @@
+"""Load a trained policy from a ``train/sac.py`` run directory with one call."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from torchrl.modules import ProbabilisticActor
+
+from marl_irs.sim import Simulator
+from marl_irs.training.config import TrainConfig, train_config_from_dict
+from marl_irs.training.modules import make_actor
+
+
+def run_config(run_dir: str | Path) -> TrainConfig:
+    """The validated :class:`TrainConfig` a run was made with (from its ``config.json``)."""
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir}: not a train/sac.py run directory (no config.json)")
+    data = json.loads(path.read_text())
+    data["env"] = {**data["env"], "backend": data.pop("backend"), "num_envs": data.pop("num_envs")}
+    return train_config_from_dict(data)
+
+
+def load_policy(run_dir: str | Path) -> tuple[ProbabilisticActor, TrainConfig]:
+    """The trained actor of a run (``policy.pt``, loaded with ``weights_only=True``) and its config.
+
+    Wrap it in :class:`marl_irs.training.evaluation.PolicyController` for deterministic actions on a
+    :class:`marl_irs.sim.Simulator`, or call the actor on a TensorDict holding
+    ``("uav", "observation")``.
+    """
+    cfg = run_config(run_dir)
+    obs_dim = Simulator(cfg.env, 1, seed=0).obs_dim
+    actor = make_actor(obs_dim, cfg.env.n_uav, cfg.network)
+    weights = Path(run_dir) / "policy.pt"
+    if not weights.is_file():
+        raise FileNotFoundError(f"{run_dir}: no policy.pt (the run has not saved a checkpoint yet)")
+    sd = torch.load(weights, map_location="cpu", weights_only=True)
+    try:
+        actor.load_state_dict(sd)
+    except RuntimeError as e:
+        raise ValueError(f"{weights} does not fit the run's configuration: {e}") from None
+    actor.eval()
+    return actor, cfg

@@ -1,0 +1,164 @@
+"""train/sac.py end to end with the `quick` preset: runs, resume, determinism, refusals, loggers,
+multirun with submitit_local; plus the config validation of the trainer."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from marl_irs._validate import ConfigError
+from marl_irs.training.config import train_config_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "train" / "sac.py"
+
+
+def run_train(run_dir: Path, *overrides: str, check: bool = True, multirun: bool = False) -> subprocess.CompletedProcess:
+    env = {**os.environ, "WANDB_MODE": "offline", "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"}
+    key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
+    cmd = [sys.executable, str(SCRIPT), *(["-m"] if multirun else []), "preset=quick", f"{key}={run_dir}", *overrides]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"train/sac.py failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
+    return proc
+
+
+def final_state(run_dir: Path) -> dict:
+    last = (run_dir / "checkpoints" / "last").read_text().strip()
+    return torch.load(run_dir / "checkpoints" / last / "state.pt", weights_only=True)
+
+
+def assert_same_params(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), f"parameter {k} differs"
+
+
+@pytest.fixture(scope="module")
+def batched_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("batched") / "run"
+    run_train(d, "logger=none", "seed=3")
+    return d
+
+
+def test_batched_run_writes_summary_and_checkpoints(batched_run: Path) -> None:
+    summary = json.loads((batched_run / "summary.json").read_text())
+    assert summary["finished"] is True
+    assert summary["frames"] >= 128 and summary["seed"] == 3
+    assert summary["updates"] > 0
+    ev = summary["eval"]
+    for method in ("policy", "static", "random"):
+        v = ev[f"eval/{method}/sum_min_rate_bps"]
+        assert v == v and v >= 0.0  # finite, non-negative
+    assert (batched_run / "config.yaml").is_file() and (batched_run / "policy.pt").is_file()
+    assert (batched_run / "checkpoints" / "final" / "state.pt").is_file()
+    assert list((batched_run / "figures").glob("eval_*.png"))
+
+
+def test_same_seed_gives_identical_results(batched_run: Path, tmp_path: Path) -> None:
+    again = tmp_path / "again"
+    run_train(again, "logger=none", "seed=3")
+    assert_same_params(final_state(batched_run)["loss"], final_state(again)["loss"])
+    s1 = json.loads((batched_run / "summary.json").read_text())
+    s2 = json.loads((again / "summary.json").read_text())
+    assert s1["eval"] == s2["eval"]
+    other = tmp_path / "other"
+    run_train(other, "logger=none", "seed=4")
+    a, b = final_state(batched_run)["loss"], final_state(other)["loss"]
+    assert any(not torch.equal(a[k], b[k]) for k in a), "a different seed should change the result"
+
+
+def test_killed_and_resumed_equals_uninterrupted(batched_run: Path, tmp_path: Path) -> None:
+    part = tmp_path / "part"
+    run_train(part, "logger=none", "seed=3", "stop_after_batches=2")
+    state = final_state(part)
+    assert state["counters"]["batches"] == 2
+    resumed = tmp_path / "resumed"
+    run_train(resumed, "logger=none", "seed=3", f"resume={part}")
+    full, res = final_state(batched_run), final_state(resumed)
+    assert full["counters"]["frames"] == res["counters"]["frames"]
+    assert full["counters"]["updates"] == res["counters"]["updates"]
+    assert full["counters"]["batches"] == res["counters"]["batches"]
+    assert_same_params(full["loss"], res["loss"])
+    for a, b in zip(full["optimizer"]["state"].values(), res["optimizer"]["state"].values()):
+        assert torch.equal(a["exp_avg"], b["exp_avg"])
+
+
+def test_checkpoint_of_another_config_is_refused(batched_run: Path, tmp_path: Path) -> None:
+    proc = run_train(tmp_path / "x", "logger=none", "network.hidden=16", f"resume={batched_run}", check=False)
+    assert proc.returncode != 0
+    assert "another configuration" in proc.stderr and "network.hidden" in proc.stderr
+
+
+def test_pettingzoo_backend_and_wandb_offline(tmp_path: Path) -> None:
+    d = tmp_path / "pz"
+    run_train(d, "env.backend=pettingzoo", "env.num_envs=1", "logger=wandb", "collector.total_frames=32",
+              "collector.init_random_frames=8", "eval.every_batches=0")
+    summary = json.loads((d / "summary.json").read_text())
+    assert summary["finished"] and summary["frames"] >= 32
+    assert list((d / "wandb").glob("offline-run-*")), "wandb offline run directory missing"
+
+
+def test_csv_logger_writes_scalars(tmp_path: Path) -> None:
+    d = tmp_path / "csv"
+    run_train(d, "logger=csv")
+    rewards = [p for p in (d / "logs").rglob("reward.csv") if p.parent.name == "train"]
+    assert rewards, f"no train/reward.csv under {d / 'logs'}"
+    rows = [r for r in rewards[0].read_text().splitlines() if r.strip()]
+    assert len(rows) >= 2  # one row per batch
+
+
+def test_multirun_submitit_local(tmp_path: Path) -> None:
+    d = tmp_path / "multi"
+    run_train(d, "logger=none", "seed=0,1", "hydra/launcher=submitit_local",
+              "hydra.launcher.timeout_min=10", "collector.total_frames=32", "eval.every_batches=0", multirun=True)
+    summaries = sorted(d.rglob("summary.json"))
+    assert len(summaries) == 2
+    seeds = sorted(json.loads(p.read_text())["seed"] for p in summaries)
+    assert seeds == [0, 1]
+
+
+def test_load_policy_gives_actions_in_range(batched_run: Path) -> None:
+    from marl_irs.sim import Simulator
+    from marl_irs.training import load_policy
+    from marl_irs.training.evaluation import PolicyController
+
+    actor, cfg = load_policy(batched_run)
+    sim = Simulator(cfg.env, 3, seed=0)
+    a = PolicyController(actor)(sim)
+    assert a.shape == (3, cfg.env.n_uav, 3)
+    assert torch.isfinite(a).all() and a.abs().max() <= 1.0
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ({"env": {"backend": "gym"}}, "env.backend"),
+        ({"env": {"num_envs": 0}}, "env.num_envs"),
+        ({"optim": {"gamma": 1.5}}, "optim.gamma"),
+        ({"optim": {"lr_actor": -1.0}}, "optim.lr_actor"),
+        ({"network": {"activation": "gelu"}}, "network.activation"),
+        ({"logger": {"backend": "mlflow"}}, "logger.backend"),
+        ({"eval": {"assignment": "greedy"}}, "eval.assignment"),
+        ({"buffer": {"capacity": 0}}, "buffer.capacity"),
+        ({"optim": {"typo": 1}}, "optim"),
+        ({"env": {"uav": {"l_min_m": 400.0}}}, "env.uav.l_min_m"),
+    ],
+)
+def test_train_config_rejects_bad_values(override: dict, field: str) -> None:
+    with pytest.raises(ConfigError) as e:
+        train_config_from_dict(override)
+    assert field in str(e.value)
+
+
+def test_fingerprint_ignores_budgets_but_not_shapes() -> None:
+    a = train_config_from_dict({})
+    b = train_config_from_dict({"collector": {"total_frames": 5}, "eval": {"every_batches": 3}})
+    c = train_config_from_dict({"network": {"hidden": 64}})
+    assert a.fingerprint() == b.fingerprint() != c.fingerprint()
