@@ -6,24 +6,32 @@ respect to the UAV positions, and computed in the log domain so that no NaN/inf 
 * ``log g[n, m]`` (eq. 1, 4, 5) is assembled from logarithms of distances and of the pattern,
   so tiny gains never underflow before they are multiplied and huge ones never overflow;
 * a point on or above the IRS plane (``cos(theta) <= 0``) gets ``F = 0``, i.e. the floor
-  :data:`LOG_FLOOR` (``g = exp(LOG_FLOOR) = 0`` in float32 and float64);
+  :data:`LOG_FLOOR` (rates and amplitudes exactly 0 in float32 and float64);
 * distances are clamped below at ``ChannelParams.min_dist_m`` (a UAV straight above a train or
   the BS, or zero distance, is finite and has finite gradients).
 
 Element ``n`` of UAV ``u`` sits at ``uav_u + offset_n`` (offsets in the horizontal plane,
-:func:`marl_irs.geometry.element_offsets`), so for every link
-``|p_n - q|^2 = |c_u - q|^2 + 2 offset_n . (c_u - q) + |offset_n|^2`` and the altitude
-difference is the same for all elements of a UAV. The exact per-element computation is then a
-batched matmul plus a few elementwise operations on ``[..., U, N, M]`` (no ``[..., U, N, M, 3]``
-tensor is ever built). ``ChannelParams.far_field=True`` evaluates every element at its UAV's
-centre instead (see docs/model.md for the bound on its deviation, tested in tests/).
+:func:`marl_irs.geometry.element_offsets`), so the altitude difference of a link is the same for
+all elements of a UAV and ``|p_n - q|^2 = |c_u - q|^2 + (2 vx ox_i + ox_i^2) + (2 vy oy_j + oy_j^2)``
+separates in the element's row and column. The exact per-element computation is therefore:
+
+1. in float64, per UAV and train (small): ``log g`` at the UAV centre and the coefficients of
+   the squared-distance ratios ``r = d_n^2 / d_c^2`` (~``1 +- 1e-3`` in the paper case);
+2. at full size ``[..., U*N, M]``, in the input dtype: ``r_t = X_i + Y_j``, one log, two
+   fused adds, one exp (and one fused multiply-add for ``log(1 + g)``), in place in a reused
+   buffer when no gradient is needed, laid out rows-innermost, then one transposing copy.
+
+Because the full-size exponent is only the small deviation from the centre value, float32
+results stay within ~1e-6 of float64. ``ChannelParams.far_field=True`` evaluates every element at
+its UAV's centre instead; :func:`far_field_log_error_bound` bounds its error (docs/model.md).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import asdict, dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import torch
 from torch import Tensor
@@ -34,8 +42,9 @@ RateModel = Literal["additive", "coherent"]
 RATE_MODELS: tuple[str, ...] = ("additive", "coherent")
 PATHLOSS_MODELS: tuple[str, ...] = ("paper", "tang")
 
-#: log-gain given to blocked links (F = 0): exp(-1000) == 0 in float32 and float64.
-LOG_FLOOR = -1000.0
+#: log-gain given to blocked links (F = 0): exp(LOG_FLOOR / 2) == 0 in float32 and float64, so
+#: both the rates and the amplitudes of blocked links are exactly 0.
+LOG_FLOOR = -2000.0
 #: log-gain ceiling (g <= e^60 ~ 1e26): only reached at sub-millimetre distances.
 LOG_CEIL = 60.0
 SPEED_OF_LIGHT_MPS = 299_792_458.0
@@ -128,6 +137,11 @@ class ChannelParams:
         return self.nx * self.ny
 
     @property
+    def array_radius_m(self) -> float:
+        """Half-diagonal of one UAV's array: the largest element offset from its centre."""
+        return math.hypot(0.5 * (self.nx - 1) * self.dx_m, 0.5 * (self.ny - 1) * self.dy_m)
+
+    @property
     def snr_scale(self) -> float:
         """``p / sigma^2`` as a linear ratio."""
         return dbm_to_watt(self.tx_power_dbm) / dbm_to_watt(self.noise_power_dbm)
@@ -194,17 +208,227 @@ def _log_dz(dz: Tensor, q: float) -> Tensor:
     return torch.where(dz > 0, val, torch.full_like(val, LOG_FLOOR))
 
 
-def _grid_dist_sq(v: Tensor, ox: Tensor, oy: Tensor) -> Tensor:
-    """``|v + o_ij|^2`` for all elements ``(i, j)`` of a planar array.
+class _Small(NamedTuple):
+    """The per-(UAV, train) part of the channel, flattened to ``K = prod(batch) * U`` rows.
 
-    ``v [..., K, 3]`` (UAV centre minus the far point, for K points), ``ox [Nx]``, ``oy [Ny]``;
-    the offsets separate, so ``|v|^2 + (2 vx ox_i + ox_i^2) + (2 vy oy_j + oy_j^2)`` is a single
-    broadcast sum. Returns ``[..., Nx, Ny, K]``.
+    Computed in float64 (float32 on devices without it): a few values per UAV and train, so the
+    large logarithms never meet float32 and the float32 output stays within ~1e-6 of float64.
     """
-    base = (v * v).sum(-1)  # [..., K]
-    xt = 2.0 * v[..., None, :, 0] * ox[:, None] + (ox * ox)[:, None]  # [..., Nx, K]
-    yt = 2.0 * v[..., None, :, 1] * oy[:, None] + (oy * oy)[:, None]  # [..., Ny, K]
-    return (xt + base.unsqueeze(-2)).unsqueeze(-2) + yt.unsqueeze(-3)
+
+    batch: torch.Size  # broadcast batch shape
+    n_uav: int
+    lc: Tensor  # [K, M] log g at the UAV centre
+    dev: Tensor  # [K, M] bound on |log g_n - lc| over the UAV's elements
+    v_b: Tensor  # [K, 3] UAV centre minus BS
+    v_t: Tensor  # [K, M, 3] UAV centre minus train
+    s_b: Tensor  # [K] |v_b|^2
+    s_t: Tensor  # [K, M] |v_t|^2
+    c_b: float  # (q + delta_bu) / 2
+    c_t: float  # (q + delta_ut) / 2
+
+
+def _small(bs: Tensor, uavs: Tensor, trains: Tensor, p: ChannelParams) -> _Small:
+    _check_inputs(bs, uavs, trains)
+    batch = torch.broadcast_shapes(bs.shape[:-1], uavs.shape[:-2], trains.shape[:-2])
+    n_uav, n_train = uavs.shape[-2], trains.shape[-2]
+    wd = torch.float32 if uavs.device.type == "mps" else torch.float64
+    u, b, t = uavs.to(wd), bs.to(wd), trains.to(wd)
+    d_bu, d_ut = p.exponents()
+    q = p.pattern_exponent
+    c_b, c_t = 0.5 * (q + d_bu), 0.5 * (q + d_ut)
+    eps = p.min_dist_m
+    v_b = (u - b.unsqueeze(-2)).expand(*batch, n_uav, 3).reshape(-1, 3)  # BS -> UAV centre
+    v_t = (u.unsqueeze(-2) - t.unsqueeze(-3)).expand(*batch, n_uav, n_train, 3).reshape(-1, n_train, 3)
+    s_b = (v_b * v_b).sum(-1)
+    s_t = (v_t * v_t).sum(-1)
+    lc = (
+        _log_dz(v_t[..., 2], q)
+        - c_t * torch.log(s_t.clamp_min(eps * eps))
+        + (_log_dz(v_b[..., 2], q) - c_b * torch.log(s_b.clamp_min(eps * eps)) + p.log_gain_constant()).unsqueeze(-1)
+    )
+    # far-field deviation bound from d_c - r <= d_n <= d_c + r (docs/model.md)
+    r = p.array_radius_m
+
+    def hop_dev(s: Tensor, c: float) -> Tensor:
+        d = torch.sqrt(s)
+        lo, mid, hi = (d - r).clamp_min(eps), d.clamp_min(eps), (d + r).clamp_min(eps)
+        return 2.0 * c * torch.maximum(torch.log(mid / lo), torch.log(hi / mid))
+
+    dev = hop_dev(s_t, c_t) + hop_dev(s_b, c_b).unsqueeze(-1)
+    return _Small(batch, n_uav, lc, dev, v_b, v_t, s_b, s_t, c_b, c_t)
+
+
+#: largest per-thread scratch buffer kept between calls (bytes)
+WORKSPACE_MAX_BYTES = 64 * 2**20
+_scratch = threading.local()
+
+
+def _workspace(shape: torch.Size, dtype: torch.dtype, device: torch.device) -> Tensor:
+    """A scratch tensor of ``shape``, reused between calls of this thread when small enough
+    (fresh large allocations cost page faults comparable to the arithmetic on them). It never
+    leaves this module: results are copied out of it."""
+    n = math.prod(shape)
+    if n * torch.finfo(dtype).bits // 8 > WORKSPACE_MAX_BYTES:
+        return torch.empty(shape, dtype=dtype, device=device)
+    bufs = getattr(_scratch, "bufs", None)
+    if bufs is None:
+        bufs = _scratch.bufs = {}
+    key = (dtype, device)
+    buf = bufs.get(key)
+    if buf is None or buf.numel() < n:
+        buf = bufs[key] = torch.empty(n, dtype=dtype, device=device)
+    return buf[:n].view(shape)
+
+
+#: rows ``K = batch * U`` from which the per-element tensors are laid out batch-innermost
+BATCH_INNER_MIN_ROWS = 64
+#: rows per block of the batch-innermost layout (fast broadcasts and a cache-friendly transpose)
+ROW_BLOCK = 32
+
+
+def _block(x: Tensor, kc: int) -> Tensor:
+    """``[K, *rest] -> [ceil(K / kc), *rest, kc]``, rows padded by repeating the last one."""
+    pad = (-x.shape[0]) % kc
+    if pad:
+        x = torch.cat([x, x[-1:].expand(pad, *x.shape[1:])], 0)
+    return x.view(-1, kc, *x.shape[1:]).movedim(1, -1)
+
+
+def _exact_exponent(
+    sm: _Small,
+    p: ChannelParams,
+    scale: float,
+    shift: float,
+    dtype: torch.dtype,
+    inplace: bool,
+    exponentiate: bool = False,
+) -> tuple[Tensor, bool]:
+    """``e = scale * (log g + shift)`` for every element, exactly (no far-field approximation),
+    or ``exp(e)`` if ``exponentiate``.
+
+    With ``r = max(d_n^2, eps^2) / max(d_c^2, eps^2)`` per hop (``~1 +- 1e-3`` in the paper case),
+    ``log g_n = lc - c_b log r_b - c_t log r_t`` and ``|v + o|^2 = |v|^2 + (2 vx ox + ox^2) +
+    (2 vy oy + oy^2)``, so ``r_t = X[i] + Y[j]`` with ``X``, ``Y`` from tiny matmuls. The
+    full-size tensors are laid out ``[K / 32, Nx, Ny, M, 32]`` (rows innermost, so every
+    broadcast runs over contiguous rows) when ``K >= BATCH_INNER_MIN_ROWS``, else
+    ``[K, M, Nx, Ny]``; only the final copy (:func:`_to_logical`) makes them ``[..., U*N, M]``.
+    ``exp(e)`` is formed as ``exp(e - e_centre) * exp(e_centre)``: the full-size exponent is
+    then small (``|e - e_centre| <= dev``), so float32 loses nothing to its magnitude.
+
+    Returns ``(tensor, batch_inner)``.
+    """
+    k, m = sm.lc.shape
+    wd, device = sm.lc.dtype, sm.lc.device
+    eps2 = p.min_dist_m**2
+    ox = (torch.arange(p.nx, dtype=wd, device=device) - (p.nx - 1) / 2.0) * p.dx_m
+    oy = (torch.arange(p.ny, dtype=wd, device=device) - (p.ny - 1) / 2.0) * p.dy_m
+    px = torch.stack([torch.ones_like(ox), ox, ox * ox], -1)  # [Nx, 3]
+    py = torch.stack([oy, oy * oy], -1)  # [Ny, 2]
+    inv_t = 1.0 / sm.s_t.clamp_min(eps2)  # [K, M]
+    inv_b = 1.0 / sm.s_b.clamp_min(eps2)  # [K]
+    cx = torch.stack([sm.s_t * inv_t, 2.0 * sm.v_t[..., 0] * inv_t, inv_t], 1)  # [K, 3, M]
+    cy = torch.stack([2.0 * sm.v_t[..., 1] * inv_t, inv_t], 1)  # [K, 2, M]
+    cbx = torch.stack([sm.s_b * inv_b, 2.0 * sm.v_b[:, 0] * inv_b, inv_b], 1)  # [K, 3]
+    cby = torch.stack([2.0 * sm.v_b[:, 1] * inv_b, inv_b], 1)  # [K, 2]
+    head = scale * (sm.lc + shift)  # [K, M]
+    if exponentiate:
+        head = torch.exp(head)
+    lo_t, lo_b = eps2 * inv_t, eps2 * inv_b
+    r = p.array_radius_m
+    close_t = bool(((torch.sqrt(sm.s_t) - r) < p.min_dist_m).any())  # an element may be < eps away
+    close_b = bool(((torch.sqrt(sm.s_b) - r) < p.min_dist_m).any())
+    batch_inner = k >= BATCH_INNER_MIN_ROWS
+    nx, ny = p.nx, p.ny
+    if batch_inner:  # [Kb, Nx, Ny, M, Kc]
+        kc = ROW_BLOCK
+        kb = -(-k // kc)
+        xt = (px @ _block(cx, kc).reshape(kb, 3, m * kc)).to(dtype).view(kb, nx, 1, m, kc)
+        yt = (py @ _block(cy, kc).reshape(kb, 2, m * kc)).to(dtype).view(kb, 1, ny, m, kc)
+        xb = (px @ _block(cbx, kc)).to(dtype).view(kb, nx, 1, 1, kc)
+        yb = (py @ _block(cby, kc)).to(dtype).view(kb, 1, ny, 1, kc)
+        lo_t = _block(lo_t, kc).to(dtype).contiguous().view(kb, 1, 1, m, kc)
+        lo_b = _block(lo_b, kc).to(dtype).contiguous().view(kb, 1, 1, 1, kc)
+        head = _block(head, kc).to(dtype).contiguous().view(kb, 1, 1, m, kc)
+    else:  # [K, M, Nx, Ny]
+        xt = (cx.transpose(1, 2) @ px.t()).to(dtype).view(k, m, nx, 1)
+        yt = (cy.transpose(1, 2) @ py.t()).to(dtype).view(k, m, 1, ny)
+        xb = (cbx @ px.t()).to(dtype).view(k, 1, nx, 1)
+        yb = (cby @ py.t()).to(dtype).view(k, 1, 1, ny)
+        lo_t = lo_t.to(dtype).view(k, m, 1, 1)
+        lo_b = lo_b.to(dtype).view(k, 1, 1, 1)
+        head = head.to(dtype).view(k, m, 1, 1)
+    r_b = xb + yb  # one value per element, M times smaller than the full tensors
+    if close_b:
+        r_b = torch.maximum(r_b, lo_b)
+    log_r_b = torch.log(r_b) * (-scale * sm.c_b)
+    if inplace:  # no autograd: one reused buffer, every full-size step in place
+        r_t = torch.add(xt, yt, out=_workspace(torch.broadcast_shapes(xt.shape, yt.shape), dtype, device))
+        if close_t:
+            r_t = torch.maximum(r_t, lo_t, out=r_t)
+        e = torch.add(log_r_b, r_t.log_(), alpha=-scale * sm.c_t, out=r_t)
+        return (e.exp_().mul_(head) if exponentiate else e.add_(head)), batch_inner
+    r_t = xt + yt
+    if close_t:
+        r_t = torch.maximum(r_t, lo_t)
+    e = torch.add(log_r_b, torch.log(r_t), alpha=-scale * sm.c_t)
+    return (torch.exp(e) * head if exponentiate else e + head), batch_inner
+
+
+#: largest far-field deviation bound (in log g) for which exp(e) is formed as a product
+MAX_SPLIT_DEV = 40.0
+
+
+def _exponential(
+    sm: _Small, p: ChannelParams, scale: float, shift: float, dtype: torch.dtype, inplace: bool, split: bool
+) -> tuple[Tensor, bool]:
+    """``exp(scale * (log g + shift))`` per element with ``log g <= LOG_CEIL``; as a product of a
+    small-exponent factor and the centre's value when ``split`` (accurate in float32)."""
+    if split:
+        return _exact_exponent(sm, p, scale, shift, dtype, inplace, exponentiate=True)
+    e, layout = _exact_exponent(sm, p, scale, shift, dtype, inplace)
+    e = e.clamp_(max=scale * (LOG_CEIL + shift)) if inplace else e.clamp(max=scale * (LOG_CEIL + shift))
+    return (e.exp_() if inplace else torch.exp(e)), layout
+
+
+def _to_logical(x: Tensor, batch_inner: bool, sm: _Small, n_el: int) -> Tensor:
+    """A per-element tensor of :func:`_exact_exponent`'s layout as ``[*batch, U*N, M]``, in
+    fresh memory (``x`` may live in the reused workspace)."""
+    k, m = sm.lc.shape
+    if batch_inner:  # [Kb, N*M, Kc] -> [Kb, Kc, N*M]: a batch of cache-sized transposes
+        kb, kc = x.shape[0], x.shape[-1]
+        x = x.reshape(kb, n_el * m, kc).transpose(1, 2)
+        rows = kb * kc
+    else:
+        x = x.reshape(k, m, n_el).transpose(1, 2)
+        rows = k
+    if x.requires_grad:
+        out = x.reshape(rows, n_el * m)
+    else:
+        out = torch.empty(rows, n_el * m, dtype=x.dtype, device=x.device)
+        out.view(x.shape).copy_(x)
+    return out[:k].view(*sm.batch, sm.n_uav * n_el, m)
+
+
+def _far_to_logical(x: Tensor, sm: _Small, n_el: int) -> Tensor:
+    """A per-(UAV, train) tensor ``[K, M]`` repeated for every element: ``[*batch, U*N, M]``."""
+    k, m = x.shape
+    return x.unsqueeze(1).expand(k, n_el, m).reshape(*sm.batch, sm.n_uav * n_el, m)
+
+
+def _series_terms(log_g_max: float, dtype: torch.dtype, max_terms: int = 4) -> int | None:
+    """Terms of ``log(1 + g) = g (1 - g/2 + g^2/3 - ...)`` that reach ``dtype``'s precision
+    (relative truncation error ``g^K / (K + 1) <= eps / 4``) for all ``g <= e^log_g_max``;
+    ``None`` if more than ``max_terms`` would be needed."""
+    tol = torch.finfo(dtype).eps / 4.0
+    g = math.exp(min(log_g_max, 0.0))
+    for k in range(1, max_terms + 1):
+        if g**k / (k + 1) <= tol:
+            return k
+    return None
+
+
+def _needs_grad(*ts: Tensor) -> bool:
+    return torch.is_grad_enabled() and any(t.requires_grad for t in ts)
 
 
 def log_element_snr(
@@ -214,7 +438,7 @@ def log_element_snr(
 
     ``log g = log C + q log dz_b - (q + delta_bu)/2 log d_b^2 + q log dz_t - (q + delta_ut)/2 log d_t^2``
     with ``cos(theta) = dz / d`` (eq. 1, ``F = cos^q``), ``beta(d) = rho0 (d/d0)^-delta`` (eq. 4)
-    and ``C`` from :meth:`ChannelParams.log_gain_constant`.
+    and ``C`` from :meth:`ChannelParams.log_gain_constant` (Tang: ``delta = 2`` on both hops).
 
     Args:
         bs: base-station position ``[..., 3]`` (metres).
@@ -227,33 +451,27 @@ def log_element_snr(
         Entries are in ``[LOG_FLOOR, LOG_CEIL]``.
     """
     p = _resolve(params)
-    _check_inputs(bs, uavs, trains)
-    batch = torch.broadcast_shapes(bs.shape[:-1], uavs.shape[:-2], trains.shape[:-2])
-    n_uav, n_train = uavs.shape[-2], trains.shape[-2]
-    d_bu, d_ut = p.exponents()
-    q = p.pattern_exponent
-    eps2 = p.min_dist_m * p.min_dist_m
-    c_b, c_t = 0.5 * (q + d_bu), 0.5 * (q + d_ut)
-
-    v_b = (uavs - bs.unsqueeze(-2)).unsqueeze(-2)  # [..., U, 1, 3] BS -> UAV centre
-    v_t = uavs.unsqueeze(-2) - trains.unsqueeze(-3)  # [..., U, M, 3] train -> UAV centre
-    # distance-independent part per (UAV, train): constant + pattern numerators q log dz
-    head = _log_dz(v_t[..., 2], q) + (_log_dz(v_b[..., 0, 2:3], q) + p.log_gain_constant())  # [..., U, M]
+    sm = _small(bs, uavs, trains, p)
+    dtype = uavs.dtype
     if p.far_field:
-        # every element at its UAV's centre
-        log_b = -c_b * torch.log((v_b[..., 0, :] * v_b[..., 0, :]).sum(-1).clamp_min(eps2))  # [..., U]
-        log_t = -c_t * torch.log((v_t * v_t).sum(-1).clamp_min(eps2))  # [..., U, M]
-        log_g = (head + log_b.unsqueeze(-1) + log_t).clamp(LOG_FLOOR, LOG_CEIL)
-        log_g = log_g.unsqueeze(-2).expand(*batch, n_uav, p.n_elements, n_train)
-        return log_g.reshape(*batch, n_uav * p.n_elements, n_train)
-    ox = (torch.arange(p.nx, dtype=uavs.dtype, device=uavs.device) - (p.nx - 1) / 2.0) * p.dx_m
-    oy = (torch.arange(p.ny, dtype=uavs.dtype, device=uavs.device) - (p.ny - 1) / 2.0) * p.dy_m
-    log_b = torch.log(_grid_dist_sq(v_b, ox, oy).clamp_min_(eps2)).mul_(-c_b)  # [..., U, Nx, Ny, 1]
-    log_d2_t = torch.log_(_grid_dist_sq(v_t, ox, oy).clamp_min_(eps2))  # [..., U, Nx, Ny, M]
-    log_g = log_b + head[..., None, None, :]
-    log_g = torch.add(log_g, log_d2_t, alpha=-c_t, out=log_d2_t).clamp_(LOG_FLOOR, LOG_CEIL)
-    log_g = log_g.expand(*batch, *log_g.shape[-4:])
-    return log_g.reshape(*batch, n_uav * p.n_elements, n_train)
+        return _far_to_logical(sm.lc.clamp(LOG_FLOOR, LOG_CEIL).to(dtype), sm, p.n_elements)
+    e, layout = _exact_exponent(sm, p, 1.0, 0.0, dtype, not _needs_grad(bs, uavs, trains))
+    return _to_logical(e.clamp(LOG_FLOOR, LOG_CEIL), layout, sm, p.n_elements)
+
+
+def far_field_log_error_bound(
+    bs: Tensor, uavs: Tensor, trains: Tensor, params: ChannelParams | None = None
+) -> Tensor:
+    """Bound ``[..., U, M]`` (float64) on ``|log g[n, m] - log g_centre[u, m]|`` over the
+    elements ``n`` of UAV ``u``: the error of the far-field fast path in ``log g``.
+
+    ``(q + delta_bu) log(d_b / (d_b - r)) + (q + delta_ut) log(d_t / (d_t - r))``, ``r`` the
+    array's half-diagonal (:attr:`ChannelParams.array_radius_m`), ``d`` the centre distances
+    (docs/model.md, "Far-field fast path").
+    """
+    p = _resolve(params)
+    sm = _small(bs, uavs, trains, p)
+    return sm.dev.reshape(*sm.batch, sm.n_uav, sm.lc.shape[-1])
 
 
 def element_weights(
@@ -269,22 +487,54 @@ def element_weights(
     ``R[n, m] = B log2(1 + g[n, m])`` in bit/s; ``model="coherent"`` gives the amplitudes
     ``a[n, m] = sqrt(g[n, m])`` whose in-phase sum sets the train SNR (DESIGN.md §2).
 
+    Accuracy: float32 results are within ~1e-6 (relative) of float64 ones. ``log(1 + g)`` is
+    evaluated by its series when every ``g`` is small enough for it to reach the dtype's
+    precision in a few terms (always so with the paper's values), else as ``softplus(log g)``.
+
     Args:
         bs: ``[..., 3]``; uavs: ``[..., U, 3]``; trains: ``[..., M, 3]`` (metres, z up).
         params: :class:`ChannelParams` (``None`` = the paper's table 1).
         model: ``"additive"`` or ``"coherent"``.
 
     Returns:
-        ``[..., U*N, M]`` in the dtype of the inputs.
+        ``[..., U*N, M]`` in the dtype of the inputs, finite, differentiable in the positions.
     """
     if model not in RATE_MODELS:
         raise ValueError(f"model = {model!r} is not allowed: choose one of {list(RATE_MODELS)}")
     p = _resolve(params)
-    log_g = log_element_snr(bs, uavs, trains, p)
+    sm = _small(bs, uavs, trains, p)
+    dtype = uavs.dtype
+    to_rate = p.bandwidth_hz / math.log(2.0)
+    if p.far_field:
+        log_g = sm.lc.clamp(LOG_FLOOR, LOG_CEIL)
+        w = torch.nn.functional.softplus(log_g) * to_rate if model == "additive" else torch.exp(0.5 * log_g)
+        return _far_to_logical(w.to(dtype), sm, p.n_elements)
+
+    inplace = not _needs_grad(bs, uavs, trains)
+    log_g_max = float((sm.lc + sm.dev).detach().amax()) if sm.lc.numel() else LOG_FLOOR
+    # exp(e - e_centre) * exp(e_centre) needs both factors finite: |e - e_centre| <= dev
+    split = float(sm.dev.detach().amax()) <= MAX_SPLIT_DEV if sm.lc.numel() else True
     if model == "additive":
-        # log2(1 + e^x) = softplus(x) / ln 2: exact for tiny g, no overflow for huge g
-        return torch.nn.functional.softplus(log_g) * (p.bandwidth_hz / math.log(2.0))
-    return torch.exp(0.5 * log_g)
+        terms = _series_terms(log_g_max, dtype)
+        if terms is None:  # large SNRs somewhere: softplus(log g) = log(1 + g), overflow-free
+            e, layout = _exact_exponent(sm, p, 1.0, 0.0, dtype, inplace)
+            w = torch.nn.functional.softplus(e.clamp(LOG_FLOOR, LOG_CEIL)) * to_rate
+        else:
+            # y = (B / ln 2) g; R = y (1 - c y / 2 + (c y)^2 / 3 - ...) with c = ln 2 / B
+            y, layout = _exponential(sm, p, 1.0, math.log(to_rate), dtype, inplace, split)
+            c = 1.0 / to_rate
+            if terms == 1:
+                w = y
+            elif terms == 2:
+                w = torch.addcmul(y, y, y, value=-0.5 * c, out=y) if inplace else torch.addcmul(y, y, y, value=-0.5 * c)
+            else:
+                poly = torch.full_like(y, (-1) ** (terms - 1) / terms)
+                for k in range(terms - 2, -1, -1):
+                    poly = torch.addcmul(torch.full_like(y, (-1) ** k / (k + 1)), poly, y, value=c)
+                w = y * poly
+    else:
+        w, layout = _exponential(sm, p, 0.5, 0.0, dtype, inplace, split and log_g_max <= LOG_CEIL)
+    return _to_logical(w, layout, sm, p.n_elements)
 
 
 def served_weight(weights: Tensor, train_of: Tensor) -> Tensor:
