@@ -1,0 +1,11 @@
+# A multi-agent case: 4 UAV-IRSs serve 8 trains, random layout per episode (training).
+# Fields not listed keep the defaults of configs/env/paper.yaml (marl_irs.config.EnvConfig).
+
+n_uav: 4                  # UAV-IRS agents, 4 x 100 = 400 elements in all
+n_train: 8                # trains, alternating between the two tracks in opposite directions
+layout: random            # new BS, track and schedule per episode
+uav:
+  start_m: null           # random layout: uniform in area_m at uniform altitudes in the band
+  min_separation_m: 20.0  # UAVs closer than this are penalised
+  separation: penalty     # penalty | hard | none
+  separation_penalty: 1.0 # per violating pair and slot
