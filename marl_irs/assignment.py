@@ -1,0 +1,796 @@
+"""Element-to-train assignment: the max-min BILP of the paper's eq. 9 (DESIGN.md §1 step 4).
+
+Given weights ``w[n, m] >= 0`` (element ``n`` serving train ``m``; from
+:func:`marl_irs.channel.element_weights`), eq. 9 is
+
+    max Z   s.t.   sum_m i[n, m] = 1  (every element serves one train),
+                   Z <= sum_n i[n, m] w[n, m]  for every train m,   i binary.
+
+One entry point, :func:`solve`, with four methods:
+
+``"exact"``
+    A proof-producing solver. It sandwiches the optimum ``Z*`` between the true objective of
+    the best assignment found (``objective``) and a valid upper bound (``bound``), tightening
+    both until they meet (or ``rel_gap`` / the time limit stops it):
+
+    * bounds, all valid for the float weights given: the *counting bound* (train ``m`` needs
+      at least ``c_m(Z)`` elements to reach ``Z``, ``c_m`` from its own sorted prefix sums, and
+      ``sum_m c_m(Z) <= N``; exact for identical elements, within the element spread for the
+      near-identical elements of one IRS), the LP / Lagrangian bound
+      ``sum_n max_m lam_m w[n, m]`` (any ``lam`` in the simplex; this one sees conflicts between
+      trains), and CP-SAT's proven bound on ceil-scaled integer weights (rescaled);
+    * primal: a count-aware greedy and a local search (moves and swaps that raise the worst
+      train) that, on IRS weights, usually meets the counting bound and so proves optimality
+      with no search at all; otherwise OR-Tools CP-SAT on the elements (identical rows merged
+      into integer counts), hinted with the best assignment and given the remaining time.
+
+    ``optimal=True`` means ``objective >= bound * (1 - OPT_RTOL)`` with ``OPT_RTOL = 1e-9``:
+    proven optimal for the float weights given, to a relative 1e-9. Every float bound is
+    inflated by ``BOUND_SLACK`` (relative 1e-12) to cover floating-point rounding of its sums.
+
+``"fast"``
+    Batched torch heuristic (``[B, N, M]`` in, tensors on the same device out) for training
+    environments: a count-aware sequential greedy plus improving moves, with a cheap per-instance
+    valid bound (counting bound on per-train maxima and a Lagrangian bound), so its gap is known.
+
+``"equal"``
+    The paper's OU-SI / static scheme: a fixed equal split, element ``n`` to train
+    ``floor(n M / N)`` (contiguous blocks of ``N/M`` elements, sizes differing by at most one).
+
+``"random"``
+    The paper's OU-RI scheme: every element to a uniformly random train (seeded).
+
+Phase design and rates go through :mod:`marl_irs.channel` (:func:`phases`, :func:`rates`).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from marl_irs import channel as _ch
+
+__all__ = [
+    "Assignment",
+    "AssignmentTimeLimitWarning",
+    "BOUND_SLACK",
+    "DEFAULT_TIME_LIMIT_S",
+    "METHODS",
+    "OPT_RTOL",
+    "count_bound",
+    "lagrangian_bound",
+    "objective_of",
+    "phases",
+    "rates",
+    "solve",
+]
+
+#: ``optimal=True`` iff ``objective >= bound * (1 - OPT_RTOL)``.
+OPT_RTOL = 1e-9
+#: relative inflation of every float-computed bound (covers rounding of sums of <= 1e6 terms).
+BOUND_SLACK = 1e-12
+#: time limit of ``method="exact"`` when ``time_limit_s`` is None (seconds, per instance).
+DEFAULT_TIME_LIMIT_S = 10.0
+METHODS: tuple[str, ...] = ("exact", "fast", "equal", "random")
+#: CP-SAT is used on at most this many element-train pairs (after merging identical rows).
+CPSAT_MAX_PAIRS = 40_000
+#: CP-SAT integer scale: objective values around 2**40 (rounding error <= N / 2**40 relative).
+_CPSAT_SCALE = float(2**40)
+#: rounds of improving moves after the ``fast`` greedy (each costs a few ``[B, N]`` passes).
+FAST_IMPROVE_ROUNDS = 2
+
+
+class AssignmentTimeLimitWarning(RuntimeWarning):
+    """The time limit stopped ``method="exact"`` before the requested gap was proven."""
+
+
+@dataclass
+class Assignment:
+    """Result of :func:`solve` (numpy arrays for numpy input, tensors for tensor input).
+
+    Attributes:
+        train_of: ``[N]`` / ``[B, N]`` int64, the train each element serves (``i[n, m]`` of
+            eq. 9 is ``train_of[n] == m``).
+        objective: min over trains of the served weight (``Z`` of eq. 9), float, ``[]``/``[B]``.
+        bound: a valid upper bound on the optimum ``Z*`` for the weights given, ``[]``/``[B]``.
+        optimal: proven optimal (``objective >= bound (1 - OPT_RTOL)``), bool ``[]``/``[B]``.
+        wall_time_s: solver wall time in seconds (whole batch).
+        method: the method used.
+        status: ``"optimal"``, ``"gap"`` (certified within ``rel_gap``, not proven optimal),
+            ``"time_limit"`` (stopped by the limit before the gap was reached), ``"heuristic"``
+            (``fast``: no search, gap as reported) or ``"fixed"`` (``equal``/``random``); for a
+            batch, the worst status over its instances.
+        served: ``[M]`` / ``[B, M]`` served weight of every train.
+        info: solver statistics (e.g. which stage closed the gap, CP-SAT status).
+    """
+
+    train_of: Any
+    objective: Any
+    bound: Any
+    optimal: Any
+    wall_time_s: float
+    method: str
+    status: str
+    served: Any
+    info: dict = field(default_factory=dict)
+
+    @property
+    def gap(self) -> Any:
+        """Certified relative gap ``(bound - objective) / bound`` (0 where ``bound == 0``)."""
+        b, o = self.bound, self.objective
+        if isinstance(b, Tensor):
+            return torch.where(b > 0, (b - o) / b.clamp_min(torch.finfo(b.dtype).tiny), torch.zeros_like(b))
+        b = np.asarray(b, dtype=np.float64)
+        o = np.asarray(o, dtype=np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = np.where(b > 0, (b - o) / np.where(b > 0, b, 1.0), 0.0)
+        return g if g.ndim else float(g)
+
+
+# ----------------------------------------------------------------------------------------
+# input handling
+# ----------------------------------------------------------------------------------------
+def _check_weights(weights: Any, batched_ok: bool) -> tuple[Any, bool, bool]:
+    """Validate; return (array or tensor, is_torch, is_batched)."""
+    is_torch = isinstance(weights, Tensor)
+    if is_torch:
+        w = weights.detach()
+        if not w.is_floating_point():
+            w = w.double()
+        shape = tuple(w.shape)
+        finite = nonneg = True
+        if w.numel():
+            # one cheap pass each: a sum of non-negative finite values is finite unless it
+            # overflows; only then (or on failure) run the elementwise checks
+            lo = w.amin()
+            if not (bool(lo >= 0) and bool(torch.isfinite(w.sum()))):
+                finite = bool(torch.isfinite(w).all())
+                nonneg = bool((w[~torch.isnan(w)] >= 0).all())
+    else:
+        try:
+            w = np.asarray(weights, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(f"weights must be an array or tensor of numbers, got {type(weights).__name__}") from None
+        shape = w.shape
+        finite = bool(np.isfinite(w).all())
+        nonneg = bool((w[~np.isnan(w)] >= 0).all())
+    if len(shape) not in (2, 3) or (len(shape) == 3 and not batched_ok):
+        want = "[N, M] or [B, N, M]" if batched_ok else "[N, M]"
+        raise ValueError(f"weights must have shape {want}, got {shape}")
+    n, m = shape[-2], shape[-1]
+    if n < 1 or m < 1:
+        raise ValueError(f"weights need at least one element and one train, got shape {shape}")
+    if m > n:
+        raise ValueError(f"more trains than elements (M = {m} > N = {n}): every train needs an element")
+    if not finite:
+        raise ValueError("weights contain NaN or inf")
+    if not nonneg:
+        raise ValueError("weights must be >= 0")
+    return w, is_torch, len(shape) == 3
+
+
+def objective_of(weights: Any, train_of: Any) -> Any:
+    """``min_m sum_n 1[train_of[n] = m] w[n, m]`` (``Z`` of eq. 9) for ``[..., N, M]`` weights."""
+    if isinstance(weights, Tensor):
+        return _ch.served_weight(weights, torch.as_tensor(train_of, device=weights.device)).min(-1).values
+    w = np.asarray(weights, dtype=np.float64)
+    t = np.asarray(train_of)
+    picked = np.take_along_axis(w, t[..., None].astype(np.int64), -1)[..., 0]
+    if w.ndim == 2:
+        served = np.bincount(t, weights=picked, minlength=w.shape[1])
+    else:
+        served = np.stack([np.bincount(t[b], weights=picked[b], minlength=w.shape[-1]) for b in range(w.shape[0])])
+    return served.min(-1)
+
+
+def _served(w: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return np.bincount(t, weights=w[np.arange(w.shape[0]), t], minlength=w.shape[1])
+
+
+# ----------------------------------------------------------------------------------------
+# bounds (numpy, one instance, float64)
+# ----------------------------------------------------------------------------------------
+def _prefix_sums(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-train descending order ``[N, M]`` and prefix sums ``P[m, k]`` of the top-k, ``[M, N+1]``."""
+    order = np.argsort(-w, axis=0, kind="stable")
+    top = np.take_along_axis(w, order, 0)
+    pref = np.zeros((w.shape[1], w.shape[0] + 1))
+    np.cumsum(top.T, axis=1, out=pref[:, 1:])
+    return order, pref
+
+
+def _count_bound_from_prefix(pref: np.ndarray, n: int) -> tuple[float, np.ndarray]:
+    """Largest ``Z`` with ``sum_m c_m(Z) <= N``; also the counts ``c_m(Z)``."""
+    m = pref.shape[0]
+    cand = np.unique(pref[:, 1:])
+    cand = cand[cand > 0]
+
+    def need(z: float) -> np.ndarray:
+        return np.array([np.searchsorted(pref[j], z, "left") for j in range(m)])
+
+    if cand.size == 0:
+        return 0.0, np.zeros(m, dtype=np.int64)
+    lo, hi = 0, cand.size - 1
+    if need(cand[0]).sum() > n:
+        return 0.0, np.zeros(m, dtype=np.int64)
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if need(cand[mid]).sum() <= n:
+            lo = mid
+        else:
+            hi = mid - 1
+    z = float(cand[lo])
+    return z, need(z)
+
+
+def count_bound(weights: Any) -> float:
+    """Counting bound on the optimum of eq. 9 for ``[N, M]`` weights (valid upper bound).
+
+    To reach ``Z`` train ``m`` needs at least ``c_m(Z)`` elements, the smallest ``k`` whose
+    top-``k`` weights for ``m`` sum to ``>= Z``; the element sets are disjoint, so
+    ``sum_m c_m(Z) <= N``. The bound is the largest such ``Z`` (inflated by ``BOUND_SLACK``).
+    It is exact for identical elements (``far_field`` weights).
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    _, pref = _prefix_sums(w)
+    return _count_bound_from_prefix(pref, w.shape[0])[0] * (1.0 + BOUND_SLACK)
+
+
+def lagrangian_bound(weights: Any, lam: Any) -> float:
+    """LP-dual bound ``sum_n max_m lam_m w[n, m] / sum_m lam_m`` (any ``lam >= 0``, not all 0).
+
+    The Lagrangian of eq. 9's coupling constraints with multipliers ``lam`` (its minimum over
+    ``lam`` is the LP relaxation); valid for every ``lam``. Inflated by ``BOUND_SLACK``.
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    lam = np.asarray(lam, dtype=np.float64)
+    s = lam.sum()
+    if not s > 0 or (lam < 0).any():
+        raise ValueError("lam must be >= 0 and not all zero")
+    return float((w * (lam / s)).max(1).sum()) * (1.0 + BOUND_SLACK)
+
+
+def _lp_bound(w: np.ndarray, served_hint: np.ndarray | None, target: float, iters: int = 40) -> float:
+    """Best Lagrangian bound over multiplicative subgradient steps on ``lam`` (each iterate is a
+    valid bound; stops early once the bound drops to ``target``)."""
+    n, m = w.shape
+    h = w.max(0)
+    if (h <= 0).any():
+        return 0.0  # some train gets nothing from any element: Z* = 0
+    best = math.inf
+    if served_hint is not None and (served_hint > 0).all():
+        best = lagrangian_bound(w, 1.0 / served_hint)
+    lam = 1.0 / h
+    eta = 0.05
+    ar = np.arange(n)
+    for _ in range(iters):
+        lam = lam / lam.sum()
+        sc = w * lam
+        arg = sc.argmax(1)
+        best = min(best, float(sc[ar, arg].sum()) * (1.0 + BOUND_SLACK))
+        if best <= target:
+            break
+        served = np.bincount(arg, weights=w[ar, arg], minlength=m)
+        dev = served - served.mean()
+        lam = lam * np.exp(-eta * dev / max(np.abs(dev).max(), 1e-300))
+        eta *= 0.93
+    return best
+
+
+# ----------------------------------------------------------------------------------------
+# primal heuristics (numpy, one instance)
+# ----------------------------------------------------------------------------------------
+def _greedy_pick(w: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """The worst-off train takes its best remaining element, until all are taken."""
+    n, m = w.shape
+    taken = np.zeros(n, dtype=bool)
+    t = np.empty(n, dtype=np.int64)
+    ptr = [0] * m
+    heap = [(0.0, j) for j in range(m)]
+    ordl = order.T.tolist()
+    wl = w.T.tolist()
+    for _ in range(n):
+        s, j = heapq.heappop(heap)
+        col = ordl[j]
+        p = ptr[j]
+        while taken[col[p]]:
+            p += 1
+        e = col[p]
+        ptr[j] = p + 1
+        taken[e] = True
+        t[e] = j
+        heapq.heappush(heap, (s + wl[j][e], j))
+    return t
+
+
+def _realize_counts(w: np.ndarray, order: np.ndarray, pref: np.ndarray, z: float, need: np.ndarray) -> np.ndarray:
+    """Trains in increasing order of slack take their top ``need_m`` remaining elements; the
+    leftovers go one by one to the currently worst-off train."""
+    n, m = w.shape
+    base = pref[np.arange(m), need]
+    per = np.maximum(pref[:, -1] / n, 1e-300)
+    slack = (base - z) / per  # in element units
+    taken = np.zeros(n, dtype=bool)
+    t = np.full(n, -1, dtype=np.int64)
+    served = np.zeros(m)
+    for j in np.argsort(slack, kind="stable"):
+        col = order[:, j]
+        free = col[~taken[col]][: need[j]]
+        taken[free] = True
+        t[free] = j
+        served[j] = w[free, j].sum()
+    rest = np.flatnonzero(~taken)
+    if rest.size:
+        # leftovers: each to the worst-off train relative to its value for it
+        for e in rest[np.argsort(-w[rest].max(1), kind="stable")]:
+            j = int(np.argmin(served))
+            t[e] = j
+            served[j] += w[e, j]
+    return t
+
+
+def _local_search(
+    w: np.ndarray, t: np.ndarray, target: float, deadline: float, max_iter: int = 100_000, k_swap: int = 48
+) -> np.ndarray:
+    """Improving moves and swaps for the worst-off train until none is left (or ``target``).
+
+    A move gives element ``a`` of train ``j`` to the worst train ``m0``; a swap also gives an
+    element ``b`` of ``m0`` back to ``j``. Accepted when both new sums exceed the old minimum,
+    which strictly improves the sorted vector of served weights, so the search terminates.
+    Swap candidates are, per partner train, the ``k_swap`` elements of best ratio.
+    """
+    n, m = w.shape
+    t = t.copy()
+    served = _served(w, t)
+    ar = np.arange(n)
+    own = w[ar, t]
+    for it in range(max_iter):
+        m0 = int(np.argmin(served))
+        z = served[m0]
+        if z >= target:
+            break
+        if (it & 7) == 7 and time.perf_counter() > deadline:
+            break
+        in0 = t == m0
+        # moves
+        val = np.minimum(served[t] - own, z + w[:, m0])
+        val[in0] = -np.inf
+        a = int(np.argmax(val))
+        best, move = val[a], (a, -1)
+        # swaps, per partner train j, among ratio-ranked candidates
+        b_idx = np.flatnonzero(in0)
+        if b_idx.size:
+            for j in range(m):
+                if j == m0:
+                    continue
+                a_idx = np.flatnonzero(t == j)
+                if a_idx.size == 0:
+                    continue
+                if a_idx.size > k_swap:
+                    r = w[a_idx, m0] / np.maximum(w[a_idx, j], 1e-300)
+                    a_idx = a_idx[np.argpartition(-r, k_swap - 1)[:k_swap]]
+                bj = b_idx
+                if bj.size > k_swap:
+                    r = w[bj, j] / np.maximum(w[bj, m0], 1e-300)
+                    bj = bj[np.argpartition(-r, k_swap - 1)[:k_swap]]
+                s0 = z + w[a_idx, m0][:, None] - w[bj, m0][None, :]
+                sj = served[j] - w[a_idx, j][:, None] + w[bj, j][None, :]
+                v = np.minimum(s0, sj)
+                k = int(np.argmax(v))
+                ka, kb = divmod(k, bj.size)
+                if v[ka, kb] > best:
+                    best, move = v[ka, kb], (int(a_idx[ka]), int(bj[kb]))
+        if not best > z * (1.0 + 4e-16) or not best > z:
+            break
+        a, b = move
+        j = t[a]
+        served[j] -= w[a, j]
+        served[m0] += w[a, m0]
+        t[a] = m0
+        own[a] = w[a, m0]
+        if b >= 0:
+            served[m0] -= w[b, m0]
+            served[j] += w[b, j]
+            t[b] = j
+            own[b] = w[b, j]
+    return t
+
+
+# ----------------------------------------------------------------------------------------
+# CP-SAT on the element model (identical rows merged)
+# ----------------------------------------------------------------------------------------
+def _cpsat(
+    w: np.ndarray, hint: np.ndarray, lb: float, ub: float, rel_gap: float, time_s: float, seed: int | None
+) -> tuple[np.ndarray | None, float, str]:
+    """Maximise the min over trains on ceil-scaled weights; return (assignment, float bound, status).
+
+    Weights are capped at ``ub`` (which leaves every assignment's objective unchanged, because
+    ``Z <= Z* <= ub``) and scaled by ``s = 2^40 / lb``; ``W = floor(s w) + 1 >= s w``, so for
+    every assignment ``Z_int >= s Z`` and CP-SAT's proven bound ``B`` gives ``Z* <= B / s``.
+    """
+    from ortools.sat.python import cp_model
+
+    n, m = w.shape
+    wc = np.minimum(w, ub)
+    rows, inv, cnt = np.unique(wc, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    s = _CPSAT_SCALE / max(lb, ub * 1e-6, 1e-300)
+    wi = (np.floor(rows * s) + 1).astype(np.int64)
+    c = rows.shape[0]
+    model = cp_model.CpModel()
+    # y[c][j]: elements of class c given to train j
+    hint_y = np.zeros((c, m), dtype=np.int64)
+    np.add.at(hint_y, (inv, hint), 1)
+    y = []
+    for ci in range(c):
+        if cnt[ci] == 1:
+            row = [model.new_bool_var("") for _ in range(m)]
+            model.add_exactly_one(row)
+        else:
+            row = [model.new_int_var(0, int(cnt[ci]), "") for _ in range(m)]
+            model.add(sum(row) == int(cnt[ci]))
+        for j in range(m):
+            model.add_hint(row[j], int(hint_y[ci, j]))
+        y.append(row)
+    zmax = int((wi * cnt[:, None]).sum(0).min())
+    hint_served = (wi * hint_y).sum(0)
+    zlo = int(hint_served.min())
+    z = model.new_int_var(zlo, max(zlo, zmax), "Z")
+    for j in range(m):
+        model.add(cp_model.LinearExpr.weighted_sum([y[ci][j] for ci in range(c)], [int(v) for v in wi[:, j]]) >= z)
+    model.maximize(z)
+    solver = cp_model.CpSolver()
+    prm = solver.parameters
+    prm.max_time_in_seconds = max(time_s, 1e-3)
+    prm.num_workers = 2 if c * m > 64 else 1
+    prm.relative_gap_limit = max(rel_gap, 0.0)
+    if seed is not None:
+        prm.random_seed = int(seed) % (2**31)
+    st = solver.solve(model)
+    name = solver.status_name(st)
+    if st not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        return None, math.inf, name
+    yv = np.array([[solver.value(y[ci][j]) for j in range(m)] for ci in range(c)], dtype=np.int64)
+    t = np.empty(n, dtype=np.int64)
+    for ci in range(c):
+        members = np.flatnonzero(inv == ci)
+        t[members] = np.repeat(np.arange(m), yv[ci])
+    bound = float(solver.best_objective_bound) / s * (1.0 + BOUND_SLACK)
+    return t, bound, name
+
+
+# ----------------------------------------------------------------------------------------
+# exact method (one instance)
+# ----------------------------------------------------------------------------------------
+def _solve_exact_one(
+    w: np.ndarray, rel_gap: float, time_limit_s: float, seed: int | None
+) -> tuple[np.ndarray, float, float, str, dict]:
+    t_start = time.perf_counter()
+    deadline = t_start + time_limit_s
+    n, m = w.shape
+    info: dict = {}
+    if m == 1:
+        t = np.zeros(n, dtype=np.int64)
+        z = float(w[:, 0].sum())
+        return t, z, z, "optimal", {"stage": "trivial"}
+    tol = max(rel_gap, OPT_RTOL)
+    order, pref = _prefix_sums(w)
+    zc, need = _count_bound_from_prefix(pref, n)
+    ub = zc * (1.0 + BOUND_SLACK)
+    info["count_bound"] = ub
+    # primal 1: realise the counting bound's counts
+    t = _realize_counts(w, order, pref, zc, need)
+    served = _served(w, t)
+    lb = float(served.min())
+    if lb < ub * (1.0 - tol):
+        t2 = _greedy_pick(w, order)
+        s2 = _served(w, t2)
+        if s2.min() > lb:
+            t, served, lb = t2, s2, float(s2.min())
+    stage = "bounds"
+    if lb < ub * (1.0 - tol):
+        lpb = _lp_bound(w, served, lb / (1.0 - tol))
+        info["lp_bound"] = lpb
+        ub = min(ub, lpb)
+    if lb < ub * (1.0 - tol):
+        t = _local_search(w, t, ub * (1.0 - tol), deadline)
+        served = _served(w, t)
+        lb = float(served.min())
+        stage = "local_search"
+    if lb < ub * (1.0 - tol) and time.perf_counter() < deadline:
+        n_rows = np.unique(np.minimum(w, ub), axis=0).shape[0]
+        if n_rows * m <= CPSAT_MAX_PAIRS and lb > 0:
+            remaining = deadline - time.perf_counter()
+            tc, bc, st = _cpsat(w, t, lb, ub, rel_gap, remaining, seed)
+            info["cpsat_status"] = st
+            stage = "cpsat"
+            if tc is not None:
+                zc2 = float(_served(w, tc).min())
+                if zc2 > lb:
+                    t, lb = tc, zc2
+                ub = min(ub, bc)
+    ub = max(ub, lb)
+    info["stage"] = stage
+    if lb >= ub * (1.0 - OPT_RTOL):
+        status = "optimal"
+    elif lb >= ub * (1.0 - rel_gap):
+        status = "gap"
+    else:
+        status = "time_limit"
+    return t, lb, ub, status, info
+
+
+# ----------------------------------------------------------------------------------------
+# fast method (batched torch)
+# ----------------------------------------------------------------------------------------
+def _fast_bound(wt: Tensor, served_min: Tensor) -> Tensor:
+    """Per-instance valid bound ``[B]`` for ``wt = [N, M, B]``: the min of the counting bound on
+    per-train maxima ``h_m`` (largest ``Z`` with ``sum_m ceil(Z / h_m) <= N``), the Lagrangian
+    bound with ``lam ~ 1/h`` and ``min_m sum_n w``; inflated for the dtype's rounding."""
+    n, m, b = wt.shape
+    h = wt.amax(0)  # [M, B]
+    pos = (h > 0).all(0)
+    hs = torch.where(h > 0, h, torch.ones_like(h))
+    inv_h = 1.0 / hs
+    # counting bound: from the feasible z0 = (N - M) / sum(1/h) (sum_m ceil(z0/h_m) <= N), add
+    # the remaining elements one at a time to the worst train: optimal for max-min k_m h_m
+    z0 = (n - m) / inv_h.sum(0)
+    k = torch.ceil(z0 * inv_h * (1 - 1e-12)).clamp(0, n)
+    for _ in range(m + 1):
+        left = n - k.sum(0)
+        j = (k * hs).min(0, keepdim=True).indices
+        k.scatter_add_(0, j, (left > 0).to(k.dtype).unsqueeze(0))
+    cnt = (k * hs).amin(0)
+    lam = inv_h / inv_h.sum(0)
+    acc = wt[:, 0] * lam[0]
+    for j in range(1, m):
+        acc = torch.maximum(acc, wt[:, j] * lam[j])
+    lag = acc.sum(0)
+    tot = wt.sum(0).amin(0)
+    bound = torch.minimum(torch.minimum(cnt, lag), tot)
+    bound = bound * (1.0 + 4.0 * (n + m) * torch.finfo(wt.dtype).eps)
+    bound = torch.where(pos, bound, torch.zeros_like(bound))
+    return torch.maximum(bound, served_min)
+
+
+def _fast_batched(wt: Tensor, improve_rounds: int = 0) -> tuple[Tensor, Tensor, Tensor]:
+    """Greedy for ``wt = [N, M, B]``: elements in index order, each to the currently worst-off
+    train (vectorised over the batch), then ``improve_rounds`` rounds of improving moves (the
+    element whose transfer to the worst train raises it most while its donor stays above).
+
+    Returns ``train_of [N, B]``, objective ``[B]``, served ``[M, B]``.
+    """
+    n, m, b = wt.shape
+    dev = wt.device
+    served = torch.zeros(m, b, dtype=wt.dtype, device=dev)
+    t = torch.empty(n, 1, b, dtype=torch.long, device=dev)
+    own = torch.empty(n, 1, b, dtype=wt.dtype, device=dev)
+    for e in range(n):
+        idx = served.min(0, keepdim=True).indices
+        sel = wt[e].gather(0, idx)
+        served.scatter_add_(0, idx, sel)
+        t[e] = idx
+        own[e] = sel
+    t, own = t.squeeze(1), own.squeeze(1)
+    ar = torch.arange(b, device=dev)
+    for _ in range(improve_rounds):
+        zmin, m0 = served.min(0)
+        to0 = wt.gather(1, m0.view(1, 1, b).expand(n, 1, b)).squeeze(1)  # [N, B]
+        val = torch.minimum(served.gather(0, t) - own, zmin + to0)
+        val = val.masked_fill(t == m0, -math.inf)
+        best, a = val.max(0)
+        ok = best > zmin
+        if not bool(ok.any()):
+            break
+        ja = t[a, ar]
+        okf = ok.to(wt.dtype)
+        served[ja, ar] -= okf * wt[a, ja, ar]
+        new_own = wt[a, m0, ar]
+        served[m0, ar] += okf * new_own
+        t[a, ar] = torch.where(ok, m0, ja)
+        own[a, ar] = torch.where(ok, new_own, own[a, ar])
+    zmin = served.amin(0)
+    return t, zmin, served
+
+
+# ----------------------------------------------------------------------------------------
+# public API
+# ----------------------------------------------------------------------------------------
+def solve(
+    weights: Any,
+    method: str = "exact",
+    *,
+    rel_gap: float = 0.0,
+    time_limit_s: float | None = None,
+    seed: int | None = None,
+) -> Assignment:
+    """Assign every element to one train, maximising the minimum served weight (eq. 9).
+
+    Args:
+        weights: ``[N, M]`` (or ``[B, N, M]``) array or tensor, finite and ``>= 0``, from
+            :func:`marl_irs.channel.element_weights` (either rate model). ``M <= N``.
+        method: ``"exact"``, ``"fast"``, ``"equal"`` or ``"random"`` (module docstring).
+        rel_gap: ``exact`` stops once ``objective >= bound (1 - rel_gap)`` is certified
+            (``0``: proven optimal to ``OPT_RTOL``). Ignored by the other methods.
+        time_limit_s: ``exact`` only: wall-clock limit per instance (default
+            :data:`DEFAULT_TIME_LIMIT_S`). The primal heuristic always finishes (it is
+            polynomial); the search stops at the limit and returns the best assignment with
+            ``optimal=False``, ``status="time_limit"`` and an
+            :class:`AssignmentTimeLimitWarning`.
+        seed: ``random``: the generator seed; ``exact``: CP-SAT's random seed.
+
+    Returns:
+        :class:`Assignment` with numpy fields for numpy input and tensors (on the input's
+        device) for tensor input; ``[B]``-shaped objective/bound/optimal for a batch.
+
+    Raises:
+        ValueError: bad shape, ``M > N``, NaN/inf or negative weights, unknown method,
+            negative ``rel_gap`` or non-positive ``time_limit_s``.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r} is not allowed: choose one of {list(METHODS)}")
+    if isinstance(rel_gap, bool) or not isinstance(rel_gap, (int, float)) or not (0.0 <= rel_gap < 1.0):
+        raise ValueError(f"rel_gap = {rel_gap!r} must be a number in [0, 1)")
+    if time_limit_s is not None and (
+        isinstance(time_limit_s, bool)
+        or not isinstance(time_limit_s, (int, float))
+        or not (time_limit_s > 0)
+        or not math.isfinite(time_limit_s)
+    ):
+        raise ValueError(f"time_limit_s = {time_limit_s!r} must be a positive finite number or None")
+    w, is_torch, batched = _check_weights(weights, batched_ok=True)
+    t0 = time.perf_counter()
+    if method == "fast":
+        return _solve_fast(w, is_torch, batched, t0)
+    if method in ("equal", "random"):
+        return _solve_fixed(w, method, is_torch, batched, seed, t0)
+    return _solve_exact(w, is_torch, batched, rel_gap, time_limit_s, seed, t0)
+
+
+_STATUS_RANK = {"optimal": 0, "gap": 1, "heuristic": 2, "fixed": 2, "time_limit": 3}
+
+
+def _to_numpy64(w: Any) -> np.ndarray:
+    return w.detach().cpu().double().numpy() if isinstance(w, Tensor) else np.asarray(w, dtype=np.float64)
+
+
+def _solve_exact(w, is_torch, batched, rel_gap, time_limit_s, seed, t0) -> Assignment:
+    limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
+    w64 = _to_numpy64(w)
+    ws = w64 if batched else w64[None]
+    bsz, n, m = ws.shape
+    ts = np.empty((bsz, n), dtype=np.int64)
+    obj = np.empty(bsz)
+    bnd = np.empty(bsz)
+    statuses, infos = [], []
+    for i in range(bsz):
+        t, lb, ub, st, info = _solve_exact_one(ws[i], rel_gap, limit, seed)
+        ts[i], obj[i], bnd[i] = t, lb, ub
+        statuses.append(st)
+        infos.append(info)
+    served = np.stack([_served(ws[i], ts[i]) for i in range(bsz)])
+    opt = obj >= bnd * (1.0 - OPT_RTOL)
+    status = max(statuses, key=_STATUS_RANK.__getitem__)
+    if "time_limit" in statuses:
+        k = statuses.count("time_limit")
+        warnings.warn(
+            f"assignment.solve(method='exact'): time limit {limit:g} s reached on {k} of {bsz} "
+            f"instance(s) before rel_gap={rel_gap:g} was proven; returning the best assignment "
+            "found with optimal=False and its bound",
+            AssignmentTimeLimitWarning,
+            stacklevel=3,
+        )
+    wall = time.perf_counter() - t0
+    info = infos[0] if not batched else {"instances": infos}
+    return _pack(ts, obj, bnd, opt, served, wall, "exact", status, info, w, is_torch, batched)
+
+
+def _solve_fast(w, is_torch, batched, t0) -> Assignment:
+    wt = w if is_torch else torch.from_numpy(np.asarray(w, dtype=np.float64))
+    wb = wt if batched else wt.unsqueeze(0)
+    with torch.no_grad():
+        bsz, n, m = wb.shape
+        wt = wb.reshape(bsz, n * m).T.contiguous().view(n, m, bsz)  # [N, M, B]: batch innermost
+        t, zmin, served = _fast_batched(wt, FAST_IMPROVE_ROUNDS)
+        bound = _fast_bound(wt, zmin)
+        t, served = t.T, served.T
+    opt = zmin >= bound * (1.0 - OPT_RTOL)
+    wall = time.perf_counter() - t0
+    if not batched:
+        t, zmin, bound, opt, served = t[0], zmin[0], bound[0], opt[0], served[0]
+    if not is_torch:
+        t, zmin, bound, opt, served = (x.numpy() for x in (t, zmin, bound, opt, served))
+        if not batched:
+            zmin, bound, opt = float(zmin), float(bound), bool(opt)
+    return Assignment(t, zmin, bound, opt, wall, "fast", "heuristic", served)
+
+
+def _solve_fixed(w, method, is_torch, batched, seed, t0) -> Assignment:
+    shape = tuple(w.shape)
+    n, m = shape[-2], shape[-1]
+    lead = shape[:-2]
+    if method == "equal":
+        base = (np.arange(n) * m) // n
+        t = np.broadcast_to(base, lead + (n,)).copy()
+    else:
+        rng = np.random.default_rng(seed)
+        t = rng.integers(0, m, size=lead + (n,))
+    t = t.astype(np.int64)
+    if is_torch:
+        tt = torch.from_numpy(t).to(w.device)
+        served = _ch.served_weight(w, tt)
+        zmin = served.amin(-1)
+        bound = torch.full_like(zmin, math.nan)
+        opt = torch.zeros_like(zmin, dtype=torch.bool)
+        return Assignment(tt, zmin, bound, opt, time.perf_counter() - t0, method, "fixed", served)
+    w64 = np.asarray(w, dtype=np.float64)
+    ws = w64 if batched else w64[None]
+    tb = t if batched else t[None]
+    served = np.stack([_served(ws[i], tb[i]) for i in range(ws.shape[0])])
+    zmin = served.min(-1)
+    if not batched:
+        served, zmin = served[0], float(zmin[0])
+    bound = np.full_like(np.asarray(zmin, dtype=np.float64), np.nan)
+    bound = bound if batched else float("nan")
+    opt = np.zeros_like(np.asarray(zmin), dtype=bool) if batched else False
+    return Assignment(t, zmin, bound, opt, time.perf_counter() - t0, method, "fixed", served)
+
+
+def _pack(ts, obj, bnd, opt, served, wall, method, status, info, w, is_torch, batched) -> Assignment:
+    if is_torch:
+        dev, dt = w.device, w.dtype
+        ts_, obj_, bnd_ = torch.from_numpy(ts).to(dev), torch.from_numpy(obj).to(dev, dt), torch.from_numpy(bnd).to(dev, dt)
+        opt_, served_ = torch.from_numpy(opt).to(dev), torch.from_numpy(served).to(dev, dt)
+        if not batched:
+            ts_, obj_, bnd_, opt_, served_ = ts_[0], obj_[0], bnd_[0], opt_[0], served_[0]
+        return Assignment(ts_, obj_, bnd_, opt_, wall, method, status, served_, info)
+    if not batched:
+        return Assignment(ts[0], float(obj[0]), float(bnd[0]), bool(opt[0]), wall, method, status, served[0], info)
+    return Assignment(ts, obj, bnd, opt, wall, method, status, served, info)
+
+
+# ----------------------------------------------------------------------------------------
+# phase design and rates (thin wrappers over marl_irs.channel)
+# ----------------------------------------------------------------------------------------
+def phases(
+    bs: Tensor,
+    uavs: Tensor,
+    trains: Tensor,
+    train_of: Any,
+    params: _ch.ChannelParams | None = None,
+    bits: int | None = None,
+) -> Tensor:
+    """Element phases ``[..., U*N]`` (float64, radians) co-phasing each element's train.
+
+    Continuous for ``bits=None``, else quantised to ``2^bits`` levels
+    (:func:`marl_irs.channel.element_phases`).
+    """
+    return _ch.element_phases(bs, uavs, trains, _as_index(train_of, bs), params, bits)
+
+
+def rates(
+    bs: Tensor,
+    uavs: Tensor,
+    trains: Tensor,
+    train_of: Any,
+    params: _ch.ChannelParams | None = None,
+    model: str = "additive",
+    phase_bits: int | None = None,
+) -> Tensor:
+    """Train rates ``R_m`` (bit/s, ``[..., M]``) of an assignment under either rate model,
+    with the phases of :func:`phases` (:func:`marl_irs.channel.train_rates`)."""
+    return _ch.train_rates(bs, uavs, trains, _as_index(train_of, bs), params, model, phase_bits)
+
+
+def _as_index(train_of: Any, like: Tensor) -> Tensor:
+    if isinstance(train_of, Tensor):
+        return train_of.to(like.device).long()
+    return torch.as_tensor(np.asarray(train_of), dtype=torch.long, device=like.device)

@@ -1,0 +1,275 @@
+"""Tests of marl_irs.assignment (eq. 9): exactness against brute force, bound validity and
+honesty, the baseline schemes, batching, input errors, time limits and the phase wrappers."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from marl_irs import assignment as A
+from marl_irs.channel import ChannelParams, element_weights, served_weight
+
+BS = torch.tensor([550.0, 350.0, 0.0], dtype=torch.float64)
+
+
+def brute_force(w: np.ndarray) -> tuple[float, np.ndarray]:
+    """Optimum of eq. 9 by enumerating all M^N assignments."""
+    n, m = w.shape
+    assign = np.array(list(itertools.product(range(m), repeat=n)))  # [M^N, N]
+    served = np.zeros((assign.shape[0], m))
+    for j in range(m):
+        served[:, j] = (w[None, :, j] * (assign == j)).sum(1)
+    z = served.min(1)
+    k = int(np.argmax(z))
+    return float(z[k]), assign[k]
+
+
+def paper_weights(m: int, nx: int, seed: int, model: str = "additive", n_uav: int = 1) -> np.ndarray:
+    g = torch.Generator().manual_seed(seed)
+    uav = torch.stack(
+        [torch.rand(n_uav, generator=g) * 1100, torch.rand(n_uav, generator=g) * 700, 50 + torch.rand(n_uav, generator=g) * 300],
+        -1,
+    ).double()
+    xs = -2000 + torch.rand(m, generator=g) * 5500
+    ys = torch.where(torch.rand(m, generator=g) < 0.5, 0.0, -10.0)
+    trains = torch.stack([xs, ys, torch.zeros(m)], -1).double()
+    return element_weights(BS, uav, trains, ChannelParams(nx=nx, ny=nx), model).numpy()
+
+
+def small_instances():
+    """(name, weights) pairs with N <= 9, M <= 3: random, near-identical, identical, sparse."""
+    rng = np.random.default_rng(0)
+    out = []
+    for i in range(12):
+        n, m = int(rng.integers(3, 10)), int(rng.integers(2, 4))
+        out.append((f"random{i}", rng.random((n, m))))
+    for i in range(8):
+        n, m = int(rng.integers(4, 10)), int(rng.integers(2, 4))
+        base = rng.random(m) * 10 ** rng.uniform(-2, 2, m)
+        out.append((f"near{i}", base * (1 + 1e-3 * rng.standard_normal((n, m)))))
+    for i in range(4):
+        n, m = int(rng.integers(4, 10)), int(rng.integers(2, 4))
+        out.append((f"ident{i}", np.tile(rng.random(m) + 0.1, (n, 1))))
+    w = rng.random((8, 3))
+    w[rng.random((8, 3)) < 0.5] = 0.0
+    w[0] = [1.0, 0.0, 0.0]
+    out.append(("sparse", w))
+    out.append(("paper3x3", paper_weights(3, 3, 7)))
+    out.append(("paper3x3_coh", paper_weights(2, 3, 8, "coherent")))
+    return out
+
+
+SMALL = small_instances()
+
+
+@pytest.mark.parametrize("name,w", SMALL, ids=[s[0] for s in SMALL])
+def test_exact_equals_brute_force(name, w):
+    opt, _ = brute_force(w)
+    r = A.solve(w, time_limit_s=5.0)
+    assert r.optimal and r.status == "optimal"
+    assert r.objective == pytest.approx(opt, rel=1e-9, abs=0)
+    # the objective is the true one of the assignment returned
+    assert A.objective_of(w, r.train_of) == pytest.approx(r.objective, rel=1e-12)
+    assert r.bound >= r.objective
+    assert r.bound >= opt * (1 - 1e-12)
+    assert r.bound <= opt * (1 + 2e-9)
+    assert r.train_of.shape == (w.shape[0],) and r.train_of.dtype == np.int64
+
+
+def test_exact_exercises_search_stage():
+    """Random small instances are not all closed by the bounds: CP-SAT must have proven some."""
+    stages = {A.solve(w, time_limit_s=5.0).info["stage"] for name, w in SMALL if name.startswith("random")}
+    assert "cpsat" in stages
+
+
+@pytest.mark.parametrize("name,w", SMALL, ids=[s[0] for s in SMALL])
+def test_bounds_valid_and_fast_honest(name, w):
+    opt, _ = brute_force(w)
+    assert A.count_bound(w) >= opt * (1 - 1e-12)
+    lam = np.random.default_rng(1).random(w.shape[1]) + 0.01
+    assert A.lagrangian_bound(w, lam) >= opt * (1 - 1e-12)
+    for dtype in (torch.float64, torch.float32):
+        f = A.solve(torch.as_tensor(w, dtype=dtype), "fast")
+        assert float(f.objective) <= opt * (1 + 1e-6)  # never above the optimum
+        assert float(f.bound) >= opt * (1 - 1e-6)  # its bound is valid
+        served = served_weight(torch.as_tensor(w, dtype=torch.float64), f.train_of)
+        assert float(served.min()) == pytest.approx(float(f.objective), rel=1e-5)
+        true_gap = (float(f.bound) - opt) / float(f.bound) if float(f.bound) > 0 else 0.0
+        assert float(f.gap) >= true_gap - 1e-6  # reported gap covers the true one
+
+
+def test_identical_elements_closed_form():
+    # b = (1, 2, 3), N = 6: largest Z with sum_m ceil(Z / b_m) <= 6 is 3 (3 + 2 + 1 elements)
+    w = np.tile([1.0, 2.0, 3.0], (6, 1))
+    r = A.solve(w)
+    assert r.optimal and r.objective == pytest.approx(3.0)
+    assert np.bincount(r.train_of, minlength=3).tolist() == [3, 2, 1] or r.objective == pytest.approx(3.0)
+    assert A.count_bound(w) == pytest.approx(3.0)
+    # far-field channel weights are exactly identical per UAV: the count bound is the optimum
+    p = ChannelParams(nx=6, ny=6, far_field=True)
+    trains = torch.tensor([[100.0, 0.0, 0.0], [900.0, -10.0, 0.0], [-300.0, 0.0, 0.0]], dtype=torch.float64)
+    wf = element_weights(BS, torch.tensor([[400.0, 200.0, 150.0]], dtype=torch.float64), trains, p).numpy()
+    b = wf[0]
+    z = max(k * b[j] for j in range(3) for k in range(1, 37) if sum(math.ceil(k * b[j] / bb - 1e-12) for bb in b) <= 36)
+    rf = A.solve(wf)
+    assert rf.optimal and rf.objective == pytest.approx(z, rel=1e-12)
+    assert rf.info["stage"] == "bounds"
+
+
+@pytest.mark.parametrize("model", ["additive", "coherent"])
+@pytest.mark.parametrize("m", [4, 16])
+def test_paper_geometry_100_elements_proven(model, m):
+    for seed in range(3):
+        w = paper_weights(m, 10, seed, model)
+        r = A.solve(w, time_limit_s=5.0)
+        assert r.bound >= r.objective > 0
+        assert r.optimal, (seed, r.info)
+        f = A.solve(w, "fast")
+        assert f.objective <= r.objective * (1 + 1e-12)
+        assert f.bound >= r.objective * (1 - 1e-12)
+        assert f.objective >= r.objective * (1 - 5e-3)  # the 0.5 % target on paper geometry
+
+
+def test_rel_gap_is_certified():
+    w = paper_weights(16, 20, 3)
+    r = A.solve(w, rel_gap=1e-3, time_limit_s=5.0)
+    assert r.status in ("optimal", "gap")
+    assert r.objective >= r.bound * (1 - 1e-3)
+    assert r.gap <= 1e-3
+
+
+def test_time_limit_returns_best_with_warning():
+    rng = np.random.default_rng(5)
+    w = rng.random((150, 5))  # random weights: not provable in a few ms
+    with pytest.warns(A.AssignmentTimeLimitWarning):
+        r = A.solve(w, time_limit_s=0.02)
+    assert r.status == "time_limit" and not r.optimal
+    assert r.bound > r.objective > 0
+    assert np.bincount(r.train_of, minlength=5).sum() == 150
+    assert A.objective_of(w, r.train_of) == pytest.approx(r.objective)
+    assert r.wall_time_s < 2.0
+
+
+def test_equal_and_random_schemes():
+    w = np.random.default_rng(2).random((10, 4))
+    e = A.solve(w, "equal")
+    # contiguous blocks of N/M elements, sizes 3, 2, 3, 2 for N = 10, M = 4 (floor(n M / N))
+    assert e.train_of.tolist() == [0, 0, 0, 1, 1, 2, 2, 2, 3, 3]
+    assert e.status == "fixed" and not e.optimal and math.isnan(e.bound)
+    assert e.objective == pytest.approx(A.objective_of(w, e.train_of))
+    assert np.array_equal(A.solve(w * 7.0, "equal").train_of, e.train_of)  # static: ignores w
+    counts = np.bincount(A.solve(np.ones((100, 4)), "equal").train_of)
+    assert counts.tolist() == [25, 25, 25, 25]
+    r1 = A.solve(w, "random", seed=3)
+    r2 = A.solve(w, "random", seed=3)
+    assert np.array_equal(r1.train_of, r2.train_of)
+    assert r1.objective == pytest.approx(A.objective_of(w, r1.train_of))
+    big = A.solve(np.ones((4000, 4)), "random", seed=4).train_of
+    freq = np.bincount(big, minlength=4) / 4000
+    assert np.all(np.abs(freq - 0.25) < 0.03)  # uniform per element
+    assert not np.array_equal(A.solve(w, "random", seed=5).train_of, r1.train_of)
+
+
+def test_batched_equals_unbatched():
+    ws = np.stack([paper_weights(4, 4, s) for s in range(3)] + [np.random.default_rng(9).random((16, 4))])
+    rb = A.solve(ws, time_limit_s=5.0)
+    assert rb.train_of.shape == (4, 16) and rb.objective.shape == (4,) and rb.optimal.shape == (4,)
+    for i in range(4):
+        ri = A.solve(ws[i], time_limit_s=5.0)
+        assert rb.objective[i] == pytest.approx(ri.objective, rel=1e-12)
+        assert rb.bound[i] >= rb.objective[i]
+    fb = A.solve(torch.from_numpy(ws), "fast")
+    for i in range(4):
+        fi = A.solve(torch.from_numpy(ws[i]), "fast")
+        assert torch.equal(fb.train_of[i], fi.train_of)
+        assert float(fb.objective[i]) == pytest.approx(float(fi.objective), rel=1e-12)
+        assert float(fb.bound[i]) == pytest.approx(float(fi.bound), rel=1e-12)
+    eb = A.solve(ws, "equal")
+    assert np.array_equal(eb.train_of[2], A.solve(ws[2], "equal").train_of)
+
+
+def test_types_follow_input():
+    w = paper_weights(4, 4, 1)
+    rn = A.solve(w)
+    assert isinstance(rn.train_of, np.ndarray) and isinstance(rn.objective, float)
+    wt = torch.from_numpy(w).float()
+    for method in A.METHODS:
+        r = A.solve(wt, method, seed=0)
+        assert isinstance(r.train_of, torch.Tensor) and r.train_of.dtype == torch.long
+        assert isinstance(r.objective, torch.Tensor) and r.objective.dtype == torch.float32
+        assert r.served.shape == (4,)
+    rt = A.solve(wt)
+    assert float(rt.objective) == pytest.approx(rn.objective, rel=1e-6)
+
+
+def test_bad_input_errors():
+    ok = np.ones((5, 2))
+    with pytest.raises(ValueError, match="shape"):
+        A.solve(np.ones(5))
+    with pytest.raises(ValueError, match="shape"):
+        A.solve(np.ones((2, 3, 4, 5)))
+    with pytest.raises(ValueError, match=">= 0"):
+        A.solve(-ok)
+    bad = ok.copy()
+    bad[1, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        A.solve(bad)
+    with pytest.raises(ValueError, match="NaN"):
+        A.solve(torch.from_numpy(bad), "fast")
+    with pytest.raises(ValueError, match=">= 0"):
+        A.solve(-torch.from_numpy(ok), "fast")
+    with pytest.raises(ValueError, match="more trains"):
+        A.solve(np.ones((2, 3)))
+    with pytest.raises(ValueError, match="method"):
+        A.solve(ok, "gekko")
+    with pytest.raises(ValueError, match="rel_gap"):
+        A.solve(ok, rel_gap=-0.1)
+    with pytest.raises(ValueError, match="time_limit_s"):
+        A.solve(ok, time_limit_s=0)
+    with pytest.raises(TypeError):
+        A.solve("weights")
+
+
+def test_degenerate_cases():
+    # one train: everything to it, optimal
+    r = A.solve(np.array([[1.0], [2.0]]))
+    assert r.optimal and r.objective == pytest.approx(3.0)
+    # a train no element can serve: optimum 0, proven
+    w = np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
+    r = A.solve(w)
+    assert r.optimal and r.objective == 0.0 and r.bound == 0.0
+    f = A.solve(torch.from_numpy(w), "fast")
+    assert float(f.bound) == 0.0 and bool(f.optimal)
+    # N == M: a permutation
+    w = np.array([[3.0, 1.0], [1.0, 2.0]])
+    assert A.solve(w).objective == pytest.approx(2.0)
+
+
+def test_phases_and_rates_wrappers():
+    uav = torch.tensor([[420.0, 180.0, 120.0]], dtype=torch.float64)
+    trains = torch.tensor([[300.0, 0.0, 0.0], [900.0, -10.0, 0.0], [-500.0, 0.0, 0.0]], dtype=torch.float64)
+    p = ChannelParams(nx=4, ny=4)
+    w_add = element_weights(BS, uav, trains, p, "additive")
+    r = A.solve(w_add)
+    rates = A.rates(BS, uav, trains, r.train_of, p, "additive")
+    assert isinstance(r.served, torch.Tensor)
+    assert torch.allclose(rates, r.served, rtol=1e-12)
+    assert float(rates.min()) == pytest.approx(float(r.objective), rel=1e-12)
+    w_coh = element_weights(BS, uav, trains, p, "coherent")
+    rc = A.solve(w_coh.numpy())
+    cont = A.rates(BS, uav, trains, rc.train_of, p, "coherent")
+    amp = torch.from_numpy(rc.served)
+    expect = p.bandwidth_hz * torch.log2(1 + amp**2)
+    assert torch.allclose(cont, expect, rtol=1e-9)
+    q1 = A.rates(BS, uav, trains, rc.train_of, p, "coherent", phase_bits=1)
+    assert bool((q1 <= cont * (1 + 1e-9)).all()) and bool((q1 > 0).all())
+    ph = A.phases(BS, uav, trains, rc.train_of, p, bits=2)
+    assert ph.shape == (16,)
+    step = 2 * math.pi / 4
+    assert torch.allclose(torch.remainder(ph / step + 1e-9, 1.0), torch.zeros_like(ph), atol=1e-6)
+    ph_c = A.phases(BS, uav, trains, rc.train_of, p)
+    assert not torch.allclose(ph_c, ph)
