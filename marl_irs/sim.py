@@ -52,6 +52,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from marl_irs.assignment import solve
 from marl_irs.channel import element_weights, rates_from_weights, train_rates
 from marl_irs.config import EnvConfig
 from marl_irs.geometry import TrainState, move_uavs, pairwise_distance, point_on_track
@@ -76,44 +77,16 @@ def channel_weights(cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor) ->
     return element_weights(bs, uavs, trains, cfg.channel, cfg.rate_model)
 
 
-def _solver():
-    try:
-        from marl_irs.assignment import solve
-    except ImportError:  # pragma: no cover - development stand-in until assignment.py lands
-        return _standin_solve
-    return solve
-
-
-@dataclass
-class _StandinAssignment:
-    train_of: Tensor
-
-
-def _standin_solve(weights: Tensor, method: str = "exact", **_: object) -> _StandinAssignment:  # pragma: no cover
-    n, m = weights.shape[-2:]
-    idx = torch.arange(n, device=weights.device) % m
-    return _StandinAssignment(idx.expand(weights.shape[:-1]).clone())
-
-
 def assign(
     weights: Tensor, method: str, *, rel_gap: float = 0.0, seed: int | None = None
 ) -> Tensor:
-    """``train_of [..., N]`` (long) from :func:`marl_irs.assignment.solve` for weights ``[..., N, M]``.
-
-    Batch dimensions are flattened; ``exact`` is solved instance by instance (CP-SAT),
-    the other methods in one batched call.
-    """
-    solve = _solver()
+    """``train_of [..., N]`` (long) from :func:`marl_irs.assignment.solve` for weights ``[..., N, M]``
+    (batch dimensions flattened into one batched call)."""
     n, m = weights.shape[-2:]
     batch = weights.shape[:-2]
-    if len(batch) == 0:
-        kw = {"rel_gap": rel_gap} if method == "exact" else {"seed": seed}
-        return solve(weights, method, **kw).train_of.long()
-    flat = weights.reshape(-1, n, m)
-    if method == "exact":
-        out = torch.stack([solve(w, "exact", rel_gap=rel_gap).train_of.long() for w in flat])
-    else:
-        out = solve(flat, method, seed=seed).train_of.long()
+    flat = weights if len(batch) <= 1 else weights.reshape(-1, n, m)
+    kw = {"rel_gap": rel_gap} if method == "exact" else {"seed": seed} if method == "random" else {}
+    out = solve(flat, method, **kw).train_of
     return out.reshape(*batch, n)
 
 
@@ -251,7 +224,8 @@ class Simulator:
     State (read freely, replace only through :meth:`reset` / :meth:`step`): ``bs [B,3]``,
     ``uav [B,U,3]``, ``trains`` (:class:`TrainState`), ``t [B]`` (slots done), ``min_rate [B]``
     (R̄ of the last slot; R̄(0) after reset), ``rates [B,M]``, ``train_of [B,U*N]``,
-    ``scale [B]`` (reward scale, bit/s), ``done [B]``.
+    ``scale [B]`` (reward scale, bit/s), ``done [B]``, ``episode [B]`` (resets so far, so
+    planners can tell a new episode).
     """
 
     def __init__(
@@ -357,6 +331,7 @@ class Simulator:
             self.train_of = train_of0
             self.scale = torch.full((self.batch_size,), self.reward_scale_bps, dtype=self.dtype, device=self.device)
             self.done = torch.zeros(self.batch_size, dtype=torch.bool, device=self.device)
+            self.episode = getattr(self, "episode", torch.full((self.batch_size,), -1, dtype=torch.long, device=self.device)) + 1
             if self.record_paths:
                 self.path = torch.zeros(self.batch_size, self.horizon + 1, self.n_uav, 3, dtype=self.dtype, device=self.device)
                 self.path[:, 0] = self.uav
@@ -382,6 +357,7 @@ class Simulator:
             self.min_rate[idx] = rates0.amin(-1)
             self.train_of[idx] = train_of0
             self.done[idx] = False
+            self.episode[idx] += 1
             if self.record_paths:
                 self.path[idx] = 0.0
                 self.path[idx, 0] = sc.uav_start_m
@@ -396,6 +372,16 @@ class Simulator:
     def train_kinematics(self) -> tuple[Tensor, Tensor]:
         """Train positions ``[B, M, 3]`` and velocities ``[B, M, 3]`` now."""
         return self._tpos, self._tvel
+
+    def train_positions(self, s_m: Tensor) -> tuple[Tensor, Tensor]:
+        """Positions and velocities ``[..., B, M, 3]`` of the trains at arc lengths ``s_m``
+        (``[..., B, M]``) on their tracks: the known schedule, e.g.
+        ``sim.train_positions(sim.trains.advanced(k * dt).s_m)``."""
+        shape = s_m.shape
+        tv = self._tv.expand(*shape, *self._tv.shape[-2:])
+        tcl = self._tcl.expand(*shape, self._tcl.shape[-1])
+        pos, tan = point_on_track(tv, tcl, s_m)
+        return pos, tan * self.trains.v_mps.unsqueeze(-1)
 
     def _update_trains(self) -> None:
         pos, tan = point_on_track(self._tv, self._tcl, self.trains.s_m)
