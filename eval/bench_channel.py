@@ -1,0 +1,181 @@
+"""Throughput of :func:`marl_irs.channel.element_weights` (exact and far-field paths).
+
+    python eval/bench_channel.py            # full table, writes docs/results_channel.md
+    python eval/bench_channel.py --quick    # fewer repeats (seconds), same table
+
+Cases: B in {1, 1024, 8192} environments of the paper's size (1 UAV, 10 x 10 elements, 4 trains)
+and one 100 x 100-element array (B = 1), float32 and float64, both rate models, exact and
+far-field paths, for each requested torch thread count. The figure of merit is element-train
+weights per second (B * U * N * M / time per call). The median of the repeats is reported;
+timings on a shared machine are noisy, so compare rows of one run (they share its load).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from marl_irs.channel import (  # noqa: E402
+    ChannelParams,
+    element_weights,
+    far_field_log_error_bound,
+    log_element_snr,
+)
+
+TARGET = 1e8  # weights/s, exact path, float32, B = 8192
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def inputs(b: int, n_train: int, dtype: torch.dtype, seed: int = 0):
+    """Random scenes in the paper's ranges: BS in the area, UAV in the area and altitude band,
+    trains on the double track within 2.5 km of the BS's x."""
+    g = torch.Generator().manual_seed(seed)
+
+    def u(*s):
+        return torch.rand(*s, generator=g, dtype=torch.float64)
+
+    bs = torch.stack([1100 * u(b), 700 * u(b), torch.zeros(b, dtype=torch.float64)], -1)
+    uav = torch.stack([1100 * u(b, 1), 700 * u(b, 1), 50 + 300 * u(b, 1)], -1)
+    tr = torch.stack([550 + 2500 * (2 * u(b, n_train) - 1), -10.0 * (u(b, n_train) < 0.5), torch.zeros(b, n_train, dtype=torch.float64)], -1)
+    return bs.to(dtype), uav.to(dtype), tr.to(dtype)
+
+
+def time_call(fn, repeats: int, min_time_s: float) -> float:
+    """Median seconds per call over ``repeats`` timed calls (after two warm-ups), each timed
+    call looping until ``min_time_s`` has passed."""
+    fn()
+    fn()
+    per_call = []
+    for _ in range(repeats):
+        n, t0 = 0, time.perf_counter()
+        while True:
+            fn()
+            n += 1
+            dt = time.perf_counter() - t0
+            if dt >= min_time_s:
+                break
+        per_call.append(dt / n)
+    return statistics.median(per_call)
+
+
+def run(args) -> tuple[list[dict], list[str]]:
+    rows, notes = [], []
+    cases = [(b, 10) for b in args.batches] + [(1, 100)]
+    for threads in args.threads:
+        torch.set_num_threads(threads)
+        for dtype in (torch.float32, torch.float64):
+            for b, side in cases:
+                p_exact = ChannelParams(nx=side, ny=side)
+                p_far = ChannelParams(nx=side, ny=side, far_field=True)
+                bs, uav, tr = inputs(b, 4, dtype)
+                n_w = b * side * side * 4
+                for model in ("additive", "coherent"):
+                    for path, p in (("exact", p_exact), ("far-field", p_far)):
+                        with torch.no_grad():
+                            sec = time_call(lambda a=(bs, uav, tr, p, model): element_weights(*a), args.repeats, args.min_time)
+                        rows.append(
+                            dict(threads=threads, dtype=str(dtype).replace("torch.", ""), model=model, path=path,
+                                 batch=b, array=f"{side}x{side}", weights=n_w, ms=sec * 1e3, rate=n_w / sec)
+                        )
+                        print(_fmt_row(rows[-1]), flush=True)
+    # accuracy on the benchmark's own inputs
+    bs, uav, tr = inputs(1024, 4, torch.float32)
+    w32 = element_weights(bs, uav, tr)
+    w64 = element_weights(bs.double(), uav.double(), tr.double())
+    notes.append(f"float32 vs float64 (B = 1024, additive): max relative difference {((w32.double() / w64) - 1).abs().max().item():.2e}")
+    le = log_element_snr(bs.double(), uav.double(), tr.double())
+    lf = log_element_snr(bs.double(), uav.double(), tr.double(), ChannelParams(far_field=True))
+    dev = (le - lf).abs().amax(-2)
+    bound = far_field_log_error_bound(bs.double(), uav.double(), tr.double())[:, 0]
+    notes.append(
+        f"far field vs exact (B = 1024, 10x10): max |log g error| {dev.max().item():.2e} "
+        f"(bound {bound.max().item():.2e}; worst observed/bound {(dev / bound).max().item():.3f}), "
+        f"i.e. rates within {100 * math.expm1(dev.max().item()):.2f} %"
+    )
+    return rows, notes
+
+
+def _fmt_row(r: dict) -> str:
+    return (f"| {r['threads']} | {r['dtype']} | {r['model']} | {r['path']} | {r['batch']} | {r['array']} | "
+            f"{r['weights']:,} | {r['ms']:.3f} | {r['rate'] / 1e6:,.1f} |")
+
+
+HEADER = "| threads | dtype | model | path | B | array | weights/call | ms/call | M weights/s |\n|---|---|---|---|---|---|---|---|---|"
+
+
+def report(rows: list[dict], notes: list[str], args, load0: tuple[float, float, float]) -> str:
+    cmd = "python eval/bench_channel.py" + (" --quick" if args.quick else "") + (
+        f" --threads {','.join(map(str, args.threads))}" if args.threads_given else "")
+    lines = [
+        "## Channel throughput: `element_weights`",
+        "",
+        f"Command: `{cmd}` (from the repository root). Date: {_dt.datetime.now().strftime('%Y-%m-%d %H:%M')}.",
+        f"Machine: {os.cpu_count()}-core CPU ({platform.processor() or platform.machine()}), no GPU; "
+        f"Python {platform.python_version()}, torch {torch.__version__}. "
+        f"Load average at start: {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} (other jobs share the cores).",
+        "",
+        "Paper-size environments: 1 UAV, 10 x 10 elements, 4 trains (400 weights each); the last "
+        "rows of each block are one 100 x 100-element array (B = 1, 40,000 weights). `exact` "
+        "evaluates every element; `far-field` evaluates each UAV's centre and repeats it "
+        "(error bound in docs/model.md). Median of repeats, no autograd.",
+        "",
+        HEADER,
+        *[_fmt_row(r) for r in rows],
+        "",
+    ]
+    lines += [f"- {n}" for n in notes]
+    for threads in args.threads:
+        sel = [r for r in rows if r["threads"] == threads and r["dtype"] == "float32" and r["batch"] == max(args.batches)
+               and r["array"] == "10x10" and r["path"] == "exact"]
+        for r in sel:
+            verdict = "meets" if r["rate"] >= TARGET else "misses"
+            lines.append(f"- Target >= 1e8 weights/s (exact, float32, B = {r['batch']}, {r['model']}, {threads} thread(s)): "
+                         f"{r['rate'] / 1e6:.0f} M/s, {verdict} it.")
+    for threads in args.threads:
+        ex = [r for r in rows if r["threads"] == threads and r["batch"] == max(args.batches) and r["dtype"] == "float32" and r["model"] == "additive"]
+        e = next((r for r in ex if r["path"] == "exact"), None)
+        f = next((r for r in ex if r["path"] == "far-field"), None)
+        if e and f:
+            lines.append(f"- Far-field / exact speed ratio (float32, additive, B = {e['batch']}, {threads} thread(s)): {e['ms'] / f['ms']:.1f}x.")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="few repeats (a smoke run of the same table)")
+    ap.add_argument("--threads", type=str, default=None,
+                    help="comma-separated torch thread counts to run, e.g. 1,2 (default: 1 and torch's default)")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results_channel.md", help="markdown fragment to write")
+    ap.add_argument("--no-write", action="store_true", help="print only")
+    args = ap.parse_args(argv)
+    args.threads_given = args.threads is not None
+    default_threads = torch.get_num_threads()
+    args.threads = [int(t) for t in args.threads.split(",")] if args.threads else sorted({1, default_threads})
+    args.batches = [1, 1024, 8192]
+    args.repeats = 3 if args.quick else 7
+    args.min_time = 0.02 if args.quick else 0.2
+    load0 = os.getloadavg()
+    print(HEADER)
+    rows, notes = run(args)
+    text = report(rows, notes, args, load0)
+    print()
+    print(text)
+    if not args.no_write:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
