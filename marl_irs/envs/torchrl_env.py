@@ -55,7 +55,8 @@ class IRSUAVBatchedEnv(EnvBase):
         n_uav, n_train, config, **overrides: the scenario, as for
             :class:`marl_irs.envs.IRSUAVParallelEnv` (``assignment`` defaults to ``fast``).
         device: of the simulator and all tensors.
-        seed: initial seed (``set_seed`` reseeds; the next ``reset`` samples from it).
+        seed: initial seed. ``set_seed(s)`` reseeds and resets (as ``PettingZooWrapper`` does),
+            so ``set_seed(s); reset()`` gives the same episode as on the wrapped ParallelEnv.
         dtype: simulator float type (observations, rewards and infos are float32 at the output).
     """
 
@@ -204,5 +205,7 @@ class IRSUAVBatchedEnv(EnvBase):
         return self._output(out.obs, out.reward, out.terminated, out.truncated)
 
     def _set_seed(self, seed: int | None) -> None:
+        # like PettingZooWrapper (which calls ``env.reset(seed=seed)``): reseed and reset, so
+        # ``set_seed(s); reset()`` yields the same episodes on both front-ends
         if seed is not None:
-            self.sim.generator.manual_seed(int(seed))
+            self.sim.reset(seed=int(seed))
