@@ -302,9 +302,8 @@ def _exact_exponent(
     dtype: torch.dtype,
     inplace: bool,
     exponentiate: bool = False,
-) -> tuple[Tensor, bool]:
-    """``e = scale * (log g + shift)`` for every element, exactly (no far-field approximation),
-    or ``exp(e)`` if ``exponentiate``.
+) -> tuple[Tensor, Tensor | None, bool]:
+    """``e = scale * (log g + shift)`` for every element, exactly (no far-field approximation).
 
     With ``r = max(d_n^2, eps^2) / max(d_c^2, eps^2)`` per hop (``~1 +- 1e-3`` in the paper case),
     ``log g_n = lc - c_b log r_b - c_t log r_t`` and ``|v + o|^2 = |v|^2 + (2 vx ox + ox^2) +
@@ -312,10 +311,12 @@ def _exact_exponent(
     full-size tensors are laid out ``[K / 32, Nx, Ny, M, 32]`` (rows innermost, so every
     broadcast runs over contiguous rows) when ``K >= BATCH_INNER_MIN_ROWS``, else
     ``[K, M, Nx, Ny]``; only the final copy (:func:`_to_logical`) makes them ``[..., U*N, M]``.
-    ``exp(e)`` is formed as ``exp(e - e_centre) * exp(e_centre)``: the full-size exponent is
-    then small (``|e - e_centre| <= dev``), so float32 loses nothing to its magnitude.
+    With ``exponentiate``, ``exp(e) = exp(e - e_centre) * exp(e_centre)``: the full-size
+    exponent is then small (``|e - e_centre| <= dev``), so float32 loses nothing to its magnitude.
 
-    Returns ``(tensor, batch_inner)``.
+    Returns ``(e, None, batch_inner)``, or with ``exponentiate`` ``(exp(e - e_centre),
+    exp(e_centre), batch_inner)``, the second broadcastable against the first (the caller
+    multiplies, fused with its last operation).
     """
     k, m = sm.lc.shape
     wd, device = sm.lc.dtype, sm.lc.device
@@ -366,47 +367,49 @@ def _exact_exponent(
         if close_t:
             r_t = torch.maximum(r_t, lo_t, out=r_t)
         e = torch.add(log_r_b, r_t.log_(), alpha=-scale * sm.c_t, out=r_t)
-        return (e.exp_().mul_(head) if exponentiate else e.add_(head)), batch_inner
+        return (e.exp_(), head, batch_inner) if exponentiate else (e.add_(head), None, batch_inner)
     r_t = xt + yt
     if close_t:
         r_t = torch.maximum(r_t, lo_t)
     e = torch.add(log_r_b, torch.log(r_t), alpha=-scale * sm.c_t)
-    return (torch.exp(e) * head if exponentiate else e + head), batch_inner
+    return (torch.exp(e), head, batch_inner) if exponentiate else (e + head, None, batch_inner)
 
 
 #: largest far-field deviation bound (in log g) for which exp(e) is formed as a product
 MAX_SPLIT_DEV = 40.0
 
 
-def _exponential(
-    sm: _Small, p: ChannelParams, scale: float, shift: float, dtype: torch.dtype, inplace: bool, split: bool
-) -> tuple[Tensor, bool]:
-    """``exp(scale * (log g + shift))`` per element with ``log g <= LOG_CEIL``; as a product of a
-    small-exponent factor and the centre's value when ``split`` (accurate in float32)."""
-    if split:
-        return _exact_exponent(sm, p, scale, shift, dtype, inplace, exponentiate=True)
-    e, layout = _exact_exponent(sm, p, scale, shift, dtype, inplace)
-    e = e.clamp_(max=scale * (LOG_CEIL + shift)) if inplace else e.clamp(max=scale * (LOG_CEIL + shift))
-    return (e.exp_() if inplace else torch.exp(e)), layout
+def _output(x: Tensor, batch_inner: bool, sm: _Small, n_el: int) -> tuple[Tensor, Tensor]:
+    """A fresh ``[rows, N*M]`` tensor for the result and a view of it in ``x``'s layout, so the
+    last elementwise operation writes the final ``[..., U*N, M]`` order directly."""
+    k, m = sm.lc.shape
+    if batch_inner:  # x: [Kb, Nx, Ny, M, Kc]; out rows (kb, kc), columns (i, j, m)
+        kb, kc = x.shape[0], x.shape[-1]
+        out = torch.empty(kb * kc, n_el * m, dtype=x.dtype, device=x.device)
+        return out, out.view(kb, kc, *x.shape[1:-1]).movedim(1, -1)
+    out = torch.empty(k, n_el * m, dtype=x.dtype, device=x.device)  # x: [K, M, Nx, Ny]
+    return out, out.view(k, *x.shape[2:], m).movedim(-1, 1)
+
+
+def _finish(out: Tensor, sm: _Small, n_el: int) -> Tensor:
+    """``[rows, N*M]`` (rows possibly padded) -> ``[*batch, U*N, M]``."""
+    k, m = sm.lc.shape
+    return out[:k].view(*sm.batch, sm.n_uav * n_el, m)
 
 
 def _to_logical(x: Tensor, batch_inner: bool, sm: _Small, n_el: int) -> Tensor:
     """A per-element tensor of :func:`_exact_exponent`'s layout as ``[*batch, U*N, M]``, in
     fresh memory (``x`` may live in the reused workspace)."""
-    k, m = sm.lc.shape
-    if batch_inner:  # [Kb, N*M, Kc] -> [Kb, Kc, N*M]: a batch of cache-sized transposes
-        kb, kc = x.shape[0], x.shape[-1]
-        x = x.reshape(kb, n_el * m, kc).transpose(1, 2)
-        rows = kb * kc
-    else:
-        x = x.reshape(k, m, n_el).transpose(1, 2)
-        rows = k
     if x.requires_grad:
-        out = x.reshape(rows, n_el * m)
-    else:
-        out = torch.empty(rows, n_el * m, dtype=x.dtype, device=x.device)
-        out.view(x.shape).copy_(x)
-    return out[:k].view(*sm.batch, sm.n_uav * n_el, m)
+        k, m = sm.lc.shape
+        if batch_inner:
+            x = x.movedim(-1, 1).reshape(-1, n_el * m)  # [Kb, Kc, Nx, Ny, M] -> rows
+        else:
+            x = x.movedim(1, -1).reshape(k, n_el * m)
+        return _finish(x, sm, n_el)
+    out, phys = _output(x, batch_inner, sm, n_el)
+    phys.copy_(x)
+    return _finish(out, sm, n_el)
 
 
 def _far_to_logical(x: Tensor, sm: _Small, n_el: int) -> Tensor:
@@ -455,7 +458,7 @@ def log_element_snr(
     dtype = uavs.dtype
     if p.far_field:
         return _far_to_logical(sm.lc.clamp(LOG_FLOOR, LOG_CEIL).to(dtype), sm, p.n_elements)
-    e, layout = _exact_exponent(sm, p, 1.0, 0.0, dtype, not _needs_grad(bs, uavs, trains))
+    e, _, layout = _exact_exponent(sm, p, 1.0, 0.0, dtype, not _needs_grad(bs, uavs, trains))
     return _to_logical(e.clamp(LOG_FLOOR, LOG_CEIL), layout, sm, p.n_elements)
 
 
@@ -514,27 +517,48 @@ def element_weights(
     log_g_max = float((sm.lc + sm.dev).detach().amax()) if sm.lc.numel() else LOG_FLOOR
     # exp(e - e_centre) * exp(e_centre) needs both factors finite: |e - e_centre| <= dev
     split = float(sm.dev.detach().amax()) <= MAX_SPLIT_DEV if sm.lc.numel() else True
+    n_el = p.n_elements
     if model == "additive":
         terms = _series_terms(log_g_max, dtype)
         if terms is None:  # large SNRs somewhere: softplus(log g) = log(1 + g), overflow-free
-            e, layout = _exact_exponent(sm, p, 1.0, 0.0, dtype, inplace)
-            w = torch.nn.functional.softplus(e.clamp(LOG_FLOOR, LOG_CEIL)) * to_rate
-        else:
-            # y = (B / ln 2) g; R = y (1 - c y / 2 + (c y)^2 / 3 - ...) with c = ln 2 / B
-            y, layout = _exponential(sm, p, 1.0, math.log(to_rate), dtype, inplace, split)
-            c = 1.0 / to_rate
-            if terms == 1:
-                w = y
-            elif terms == 2:
-                w = torch.addcmul(y, y, y, value=-0.5 * c, out=y) if inplace else torch.addcmul(y, y, y, value=-0.5 * c)
-            else:
-                poly = torch.full_like(y, (-1) ** (terms - 1) / terms)
-                for k in range(terms - 2, -1, -1):
-                    poly = torch.addcmul(torch.full_like(y, (-1) ** k / (k + 1)), poly, y, value=c)
-                w = y * poly
+            e, _, layout = _exact_exponent(sm, p, 1.0, 0.0, dtype, inplace)
+            return _to_logical(torch.nn.functional.softplus(e.clamp(LOG_FLOOR, LOG_CEIL)) * to_rate, layout, sm, n_el)
+        scale, shift = 1.0, math.log(to_rate)  # y = (B / ln 2) g
     else:
-        w, layout = _exponential(sm, p, 0.5, 0.0, dtype, inplace, split and log_g_max <= LOG_CEIL)
-    return _to_logical(w, layout, sm, p.n_elements)
+        terms, scale, shift = 1, 0.5, 0.0  # a = sqrt(g)
+        split = split and log_g_max <= LOG_CEIL
+    if not split:  # extreme near field: exponentiate the full exponent, clamped
+        e, _, layout = _exact_exponent(sm, p, scale, shift, dtype, inplace)
+        x, head = torch.exp(e.clamp(max=scale * (LOG_CEIL + shift))), None
+    else:
+        x, head, layout = _exact_exponent(sm, p, scale, shift, dtype, inplace, exponentiate=True)
+    # additive: R = y (1 - c y / 2 + (c y)^2 / 3 - ...) with c = ln 2 / B (terms chosen above)
+    c = 1.0 / to_rate
+    if inplace:  # the last operation writes the output's final layout directly
+        out, phys = _output(x, layout, sm, n_el)
+        if terms == 1:
+            torch.mul(x, head, out=phys) if head is not None else phys.copy_(x)
+        else:
+            y = x.mul_(head) if head is not None else x
+            if terms == 2:
+                torch.addcmul(y, y, y, value=-0.5 * c, out=phys)
+            else:
+                torch.mul(y, _log1p_poly(y, c, terms), out=phys)
+        return _finish(out, sm, n_el)
+    y = x * head if head is not None else x
+    if terms == 2:
+        y = torch.addcmul(y, y, y, value=-0.5 * c)
+    elif terms > 2:
+        y = y * _log1p_poly(y, c, terms)
+    return _to_logical(y, layout, sm, n_el)
+
+
+def _log1p_poly(y: Tensor, c: float, terms: int) -> Tensor:
+    """``1 - (c y)/2 + (c y)^2/3 - ... `` (``terms`` terms), so that ``y * poly = log(1 + c y) / c``."""
+    poly = torch.full_like(y, (-1) ** (terms - 1) / terms)
+    for k in range(terms - 2, -1, -1):
+        poly = torch.addcmul(torch.full_like(y, (-1) ** k / (k + 1)), poly, y, value=c)
+    return poly
 
 
 def served_weight(weights: Tensor, train_of: Tensor) -> Tensor:
