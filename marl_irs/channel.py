@@ -28,6 +28,7 @@ its UAV's centre instead; :func:`far_field_log_error_bound` bounds its error (do
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from dataclasses import asdict, dataclass
@@ -205,7 +206,7 @@ def _log_dz(dz: Tensor, q: float) -> Tensor:
     :data:`LOG_FLOOR` (finite, so gradients stay finite)."""
     tiny = torch.finfo(dz.dtype).tiny
     val = q * torch.log(dz.clamp_min(tiny))
-    return torch.where(dz > 0, val, torch.full_like(val, LOG_FLOOR))
+    return torch.where(dz > 0, val, LOG_FLOOR)
 
 
 class _Small(NamedTuple):
@@ -225,6 +226,10 @@ class _Small(NamedTuple):
     s_t: Tensor  # [K, M] |v_t|^2
     c_b: float  # (q + delta_bu) / 2
     c_t: float  # (q + delta_ut) / 2
+    log_g_max: float  # upper bound of log g over every element and train
+    dev_max: float  # largest dev
+    close_t: bool  # some element may be closer than min_dist_m to a train
+    close_b: bool  # ... to the BS
 
 
 def _small(bs: Tensor, uavs: Tensor, trains: Tensor, p: ChannelParams) -> _Small:
@@ -248,14 +253,28 @@ def _small(bs: Tensor, uavs: Tensor, trains: Tensor, p: ChannelParams) -> _Small
     )
     # far-field deviation bound from d_c - r <= d_n <= d_c + r (docs/model.md)
     r = p.array_radius_m
+    d_b, d_t = torch.sqrt(s_b), torch.sqrt(s_t)
 
-    def hop_dev(s: Tensor, c: float) -> Tensor:
-        d = torch.sqrt(s)
+    def hop_dev(d: Tensor, c: float) -> Tensor:
         lo, mid, hi = (d - r).clamp_min(eps), d.clamp_min(eps), (d + r).clamp_min(eps)
         return 2.0 * c * torch.maximum(torch.log(mid / lo), torch.log(hi / mid))
 
-    dev = hop_dev(s_t, c_t) + hop_dev(s_b, c_b).unsqueeze(-1)
-    return _Small(batch, n_uav, lc, dev, v_b, v_t, s_b, s_t, c_b, c_t)
+    dev = hop_dev(d_t, c_t) + hop_dev(d_b, c_b).unsqueeze(-1)
+    if lc.numel():  # one host sync for every data-dependent branch
+        stats = torch.stack([
+            (lc + dev).amax(), dev.amax(), (d_t - r < eps).any().to(wd), (d_b - r < eps).any().to(wd)
+        ]).detach().tolist()
+    else:
+        stats = [LOG_FLOOR, 0.0, 0.0, 0.0]
+    return _Small(batch, n_uav, lc, dev, v_b, v_t, s_b, s_t, c_b, c_t, stats[0], stats[1], bool(stats[2]), bool(stats[3]))
+
+
+@functools.lru_cache(maxsize=64)
+def _offset_polys(nx: int, ny: int, dx: float, dy: float, dtype: torch.dtype, device: torch.device) -> tuple[Tensor, Tensor]:
+    """``[1, o_x, o_x^2]`` per row ``[Nx, 3]`` and ``[o_y, o_y^2]`` per column ``[Ny, 2]``."""
+    ox = (torch.arange(nx, dtype=dtype, device=device) - (nx - 1) / 2.0) * dx
+    oy = (torch.arange(ny, dtype=dtype, device=device) - (ny - 1) / 2.0) * dy
+    return torch.stack([torch.ones_like(ox), ox, ox * ox], -1), torch.stack([oy, oy * oy], -1)
 
 
 #: largest per-thread scratch buffer kept between calls (bytes)
@@ -321,10 +340,7 @@ def _exact_exponent(
     k, m = sm.lc.shape
     wd, device = sm.lc.dtype, sm.lc.device
     eps2 = p.min_dist_m**2
-    ox = (torch.arange(p.nx, dtype=wd, device=device) - (p.nx - 1) / 2.0) * p.dx_m
-    oy = (torch.arange(p.ny, dtype=wd, device=device) - (p.ny - 1) / 2.0) * p.dy_m
-    px = torch.stack([torch.ones_like(ox), ox, ox * ox], -1)  # [Nx, 3]
-    py = torch.stack([oy, oy * oy], -1)  # [Ny, 2]
+    px, py = _offset_polys(p.nx, p.ny, p.dx_m, p.dy_m, wd, device)  # [Nx, 3], [Ny, 2]
     inv_t = 1.0 / sm.s_t.clamp_min(eps2)  # [K, M]
     inv_b = 1.0 / sm.s_b.clamp_min(eps2)  # [K]
     cx = torch.stack([sm.s_t * inv_t, 2.0 * sm.v_t[..., 0] * inv_t, inv_t], 1)  # [K, 3, M]
@@ -335,9 +351,7 @@ def _exact_exponent(
     if exponentiate:
         head = torch.exp(head)
     lo_t, lo_b = eps2 * inv_t, eps2 * inv_b
-    r = p.array_radius_m
-    close_t = bool(((torch.sqrt(sm.s_t) - r) < p.min_dist_m).any())  # an element may be < eps away
-    close_b = bool(((torch.sqrt(sm.s_b) - r) < p.min_dist_m).any())
+    close_t, close_b = sm.close_t, sm.close_b  # an element may be closer than eps
     batch_inner = k >= BATCH_INNER_MIN_ROWS
     nx, ny = p.nx, p.ny
     if batch_inner:  # [Kb, Nx, Ny, M, Kc]
@@ -514,9 +528,9 @@ def element_weights(
         return _far_to_logical(w.to(dtype), sm, p.n_elements)
 
     inplace = not _needs_grad(bs, uavs, trains)
-    log_g_max = float((sm.lc + sm.dev).detach().amax()) if sm.lc.numel() else LOG_FLOOR
+    log_g_max = sm.log_g_max
     # exp(e - e_centre) * exp(e_centre) needs both factors finite: |e - e_centre| <= dev
-    split = float(sm.dev.detach().amax()) <= MAX_SPLIT_DEV if sm.lc.numel() else True
+    split = sm.dev_max <= MAX_SPLIT_DEV
     n_el = p.n_elements
     if model == "additive":
         terms = _series_terms(log_g_max, dtype)
