@@ -17,9 +17,10 @@ separates in the element's row and column. The exact per-element computation is 
 
 1. in float64, per UAV and train (small): ``log g`` at the UAV centre and the coefficients of
    the squared-distance ratios ``r = d_n^2 / d_c^2`` (~``1 +- 1e-3`` in the paper case);
-2. at full size ``[..., U*N, M]``, in the input dtype: ``r_t = X_i + Y_j``, one log, two
-   fused adds, one exp (and one fused multiply-add for ``log(1 + g)``), in place in a reused
-   buffer when no gradient is needed, laid out rows-innermost, then one transposing copy.
+2. at full size ``[..., U*N, M]``, in the input dtype: ``r_t = X_i + Y_j``, one log, one fused
+   add, one exp and one multiply (plus one fused multiply-add for ``log(1 + g)``), in place in
+   a reused buffer when no gradient is needed, laid out rows-innermost; the last operation
+   writes the ``[..., U*N, M]`` output directly.
 
 Because the full-size exponent is only the small deviation from the centre value, float32
 results stay within ~1e-6 of float64. ``ChannelParams.far_field=True`` evaluates every element at
