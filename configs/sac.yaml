@@ -25,10 +25,11 @@ network:
 optim:
   lr_actor: 3.0e-4
   lr_critic: 3.0e-4
-  lr_alpha: 3.0e-4
+  lr_alpha: 3.0e-3        # temperature adapts fast enough to keep exploring
   gamma: 0.99             # discount
   tau: 0.005              # SoftUpdate rate of the target critics
-  alpha_init: 0.2         # initial entropy temperature (tuned automatically, target entropy -3 per UAV)
+  alpha_init: 1.0         # initial entropy temperature (tuned automatically, target entropy -3 per UAV)
+  reward_scale: 0.1       # env rewards x this before the loss (SAC reward scale: per-slot rewards O(1))
   batch_size: 256         # transitions per gradient step
   updates_per_frame: 0.025  # gradient steps per collected env-step (UTD); 64 per batch of 2560
   max_grad_norm: 10.0     # gradient-norm clipping (0 = off)

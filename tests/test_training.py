@@ -3,6 +3,7 @@ multirun with submitit_local; plus the config validation of the trainer."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -11,20 +12,37 @@ from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
 
 from marl_irs._validate import ConfigError
+from marl_irs.training.checkpoint import CheckpointMismatch
 from marl_irs.training.config import train_config_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "train" / "sac.py"
 
 
-def run_train(run_dir: Path, *overrides: str, check: bool = True, multirun: bool = False) -> subprocess.CompletedProcess:
+def _load_script():
+    spec = importlib.util.spec_from_file_location("train_sac_script", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+SAC = _load_script()
+
+
+def run_train(run_dir: Path, *overrides: str) -> dict:
+    """Run train/sac.py's training in-process on the composed config (``preset=quick``)."""
+    with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
+        raw = compose("sac", overrides=["preset=quick", *overrides])
+    return SAC.train(raw, run_dir)
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "WANDB_MODE": "offline", "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"}
-    key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
-    cmd = [sys.executable, str(SCRIPT), *(["-m"] if multirun else []), "preset=quick", f"{key}={run_dir}", *overrides]
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-    if check and proc.returncode != 0:
+    proc = subprocess.run([sys.executable, str(SCRIPT), *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    if proc.returncode != 0:
         raise AssertionError(f"train/sac.py failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
     return proc
 
@@ -91,9 +109,11 @@ def test_killed_and_resumed_equals_uninterrupted(batched_run: Path, tmp_path: Pa
 
 
 def test_checkpoint_of_another_config_is_refused(batched_run: Path, tmp_path: Path) -> None:
-    proc = run_train(tmp_path / "x", "logger=none", "network.hidden=16", f"resume={batched_run}", check=False)
-    assert proc.returncode != 0
-    assert "another configuration" in proc.stderr and "network.hidden" in proc.stderr
+    with pytest.raises(CheckpointMismatch) as e:
+        run_train(tmp_path / "x", "logger=none", "network.hidden=16", f"resume={batched_run}")
+    assert "another configuration" in str(e.value) and "network.hidden" in str(e.value)
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        run_train(tmp_path / "y", "logger=none", f"resume={tmp_path / 'missing'}")
 
 
 def test_pettingzoo_backend_and_wandb_offline(tmp_path: Path) -> None:
@@ -114,10 +134,16 @@ def test_csv_logger_writes_scalars(tmp_path: Path) -> None:
     assert len(rows) >= 2  # one row per batch
 
 
+def test_tensorboard_logger_writes_events(tmp_path: Path) -> None:
+    d = tmp_path / "tb"
+    run_train(d, "logger=tensorboard", "collector.total_frames=64")
+    assert list((d / "tensorboard").rglob("events.out.tfevents.*"))
+
+
 def test_multirun_submitit_local(tmp_path: Path) -> None:
     d = tmp_path / "multi"
-    run_train(d, "logger=none", "seed=0,1", "hydra/launcher=submitit_local",
-              "hydra.launcher.timeout_min=10", "collector.total_frames=32", "eval.every_batches=0", multirun=True)
+    run_cli("-m", "preset=quick", f"hydra.sweep.dir={d}", "logger=none", "seed=0,1", "hydra/launcher=submitit_local",
+            "hydra.launcher.timeout_min=10", "collector.total_frames=32", "eval.every_batches=0")
     summaries = sorted(d.rglob("summary.json"))
     assert len(summaries) == 2
     seeds = sorted(json.loads(p.read_text())["seed"] for p in summaries)

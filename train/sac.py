@@ -47,9 +47,14 @@ log = logging.getLogger("train.sac")
 
 @hydra.main(config_path="../configs", config_name="sac", version_base="1.3")
 def main(raw: DictConfig) -> dict:
+    return train(raw, Path(HydraConfig.get().runtime.output_dir))
+
+
+def train(raw: DictConfig, run_dir: Path) -> dict:
+    """One training run of the composed config ``raw`` writing into ``run_dir``."""
     # ---------------------------------------------------------------- config
     cfg = train_config_from_dict(raw)
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(raw, resolve=True))
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1, default=str))
     if cfg.threads:
@@ -86,15 +91,17 @@ def main(raw: DictConfig) -> dict:
         log.info("resumed from %s at %d frames", where, counters["frames"])
 
     # ---------------------------------------------------------------- collector
-    remaining = cfg.collector.total_frames - counters["frames"]
+    fpb = cfg.frames_per_batch
+    remaining = -(-max(cfg.collector.total_frames - counters["frames"], 1) // fpb) * fpb  # whole batches
     collector = Collector(
         env,
         actor,
-        frames_per_batch=cfg.frames_per_batch,
-        total_frames=max(remaining, cfg.frames_per_batch),
+        frames_per_batch=fpb,
+        total_frames=remaining,
         init_random_frames=max(0, cfg.collector.init_random_frames - counters["frames"]),
         reset_at_each_iter=True,  # one batch = one episode per env: resumable at batch boundaries
         exploration_type=ExplorationType.RANDOM,
+        auto_register_policy_transforms=False,  # the actor is stateless: no InitTracker needed
     )
     if state is not None:  # restore RNG streams after the collector's own initial reset
         torch.set_rng_state(state["torch_rng"])
@@ -108,6 +115,7 @@ def main(raw: DictConfig) -> dict:
 
     def evaluate() -> dict[str, float]:
         metrics, figure = evaluator.run(actor)
+        metrics["eval/wall_s"] = time.perf_counter() - t_start  # training time to this evaluation
         step = counters["frames"]
         log_metrics(logger, metrics, step)
         if figure is not None:
@@ -132,8 +140,10 @@ def main(raw: DictConfig) -> dict:
     n_updates = max(1, round(cfg.frames_per_batch * cfg.optim.updates_per_frame))
     t_start = time.perf_counter() - counters["wall_s"]
     batches_this_process = 0
+    t_prev = time.perf_counter()
     for data in collector:
         t_batch = time.perf_counter()
+        collect_s = t_batch - t_prev
         counters["batches"] += 1
         counters["frames"] += data.numel()
         buffer.extend(data.reshape(-1))
@@ -154,12 +164,14 @@ def main(raw: DictConfig) -> dict:
                 for k in sums:
                     sums[k] += float(out[k].detach())
             train_metrics = {f"train/{k}": v / n_updates for k, v in sums.items()}
-        elapsed = time.perf_counter() - t_batch
+        update_s = time.perf_counter() - t_batch
         train_metrics.update(
             {
                 "train/reward": float(data["next", "uav", "reward"].mean()),
                 "train/min_rate_bps": float(min_rate_of(data).mean()),
-                "train/frames_per_s": data.numel() / max(elapsed, 1e-9),
+                "train/collect_frames_per_s": data.numel() / max(collect_s, 1e-9),
+                "train/updates_per_s": (n_updates / update_s) if train_metrics else 0.0,
+                "train/frames_per_s": data.numel() / max(collect_s + update_s, 1e-9),
                 "train/updates": counters["updates"],
             }
         )
@@ -177,6 +189,7 @@ def main(raw: DictConfig) -> dict:
             break
         if counters["frames"] >= cfg.collector.total_frames:
             break
+        t_prev = time.perf_counter()
     collector.shutdown()
     progress.close()
 

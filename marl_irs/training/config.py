@@ -47,10 +47,11 @@ class OptimConfig:
 
     lr_actor: float = 3e-4
     lr_critic: float = 3e-4
-    lr_alpha: float = 3e-4
+    lr_alpha: float = 3e-3
     gamma: float = 0.99  #: discount
     tau: float = 0.005  #: target-network soft-update rate (SoftUpdate)
-    alpha_init: float = 0.2  #: initial entropy temperature
+    alpha_init: float = 1.0  #: initial entropy temperature
+    reward_scale: float = 0.1  #: env rewards are multiplied by this before the loss (SAC's reward scale)
     batch_size: int = 256  #: transitions per gradient step
     updates_per_frame: float = 0.025  #: gradient steps per collected env-step (UTD ratio)
     max_grad_norm: float = 10.0  #: gradient clipping (0 = off)
@@ -61,6 +62,7 @@ class OptimConfig:
         check_number(f"{p}.gamma", self.gamma, lo=0.0, hi=1.0)
         check_number(f"{p}.tau", self.tau, lo=0.0, hi=1.0, lo_open=True)
         check_number(f"{p}.alpha_init", self.alpha_init, lo=0.0, hi=100.0, lo_open=True)
+        check_number(f"{p}.reward_scale", self.reward_scale, lo=0.0, hi=1e6, lo_open=True)
         check_number(f"{p}.batch_size", self.batch_size, lo=1, hi=1_000_000, integer=True)
         check_number(f"{p}.updates_per_frame", self.updates_per_frame, lo=0.0, hi=64.0, lo_open=True)
         check_number(f"{p}.max_grad_norm", self.max_grad_norm, lo=0.0, hi=1e6)

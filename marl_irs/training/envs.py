@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import EnvBase, SerialEnv
+from torchrl.envs import EnvBase, RewardScaling, SerialEnv, TransformedEnv
 
 from marl_irs.training.config import TrainConfig
 
@@ -34,6 +34,8 @@ def make_env(cfg: TrainConfig, seed: int) -> EnvBase:
     else:
         env = SerialEnv(cfg.num_envs, lambda: _pettingzoo_env(cfg, seed))
     env.set_seed(seed)
+    if cfg.optim.reward_scale != 1.0:
+        env = TransformedEnv(env, RewardScaling(loc=0.0, scale=cfg.optim.reward_scale, in_keys=[("uav", "reward")]))
     return env
 
 
@@ -43,6 +45,8 @@ def observation_dim(env: EnvBase) -> int:
 
 
 def _simulators(env: EnvBase) -> list:
+    if isinstance(env, TransformedEnv):
+        return _simulators(env.base_env)
     if hasattr(env, "sim"):
         return [env.sim]
     if isinstance(env, SerialEnv):

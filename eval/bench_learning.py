@@ -1,0 +1,136 @@
+"""Learning benchmark: the learned policy's Σ_k R̄(k) on the paper scenario over training time,
+against the DP oracle, for ``env.n_uav=1`` and several seeds (issue 5).
+
+    python eval/bench_learning.py                    # 3 seeds, default config, run one after another
+    python eval/bench_learning.py --seeds 0 1 2 --jobs 2 --extra collector.total_frames=300000
+    python eval/bench_learning.py --runs outputs/a outputs/b   # only summarise existing runs
+
+Each seed is a `train/sac.py` run with `logger=csv`; the evaluation curve comes from its CSV
+logs (`eval/policy/paper/sum_min_rate_bps` against `eval/wall_s`). Writes
+`docs/figures/learning_curve.png` and `docs/results_learning.md` (table + the command).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def read_scalar(run: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(steps, values)`` of a CSVLogger scalar ``name`` (e.g. ``eval/wall_s``) of a run."""
+    hits = list((run / "logs").glob(f"*/scalars/{name}.csv"))
+    if not hits:
+        raise FileNotFoundError(f"{run}: no CSV scalar {name} (was the run made with logger=csv?)")
+    rows = [r.split(",") for r in hits[0].read_text().splitlines() if r.strip()]
+    return np.array([float(r[0]) for r in rows]), np.array([float(r[1]) for r in rows])
+
+
+def train_seed(seed: int, out: Path, extra: list[str], threads: int) -> Path:
+    run = out / f"seed{seed}"
+    cmd = [sys.executable, str(ROOT / "train" / "sac.py"), "env.n_uav=1", f"seed={seed}", "logger=csv",
+           "logger.progress=false", f"threads={threads}", f"hydra.run.dir={run}", *extra]
+    env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": str(threads)}
+    subprocess.run(cmd, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    return run
+
+
+def curves(run: Path) -> dict[str, np.ndarray]:
+    frames, policy = read_scalar(run, "eval/policy/paper/sum_min_rate_bps")
+    _, wall = read_scalar(run, "eval/wall_s")
+    _, oracle = read_scalar(run, "eval/oracle/paper/sum_min_rate_bps")
+    _, static = read_scalar(run, "eval/static/paper/sum_min_rate_bps")
+    _, rnd = read_scalar(run, "eval/random/paper/sum_min_rate_bps")
+    return {"frames": frames, "wall_s": wall, "policy": policy, "oracle": oracle, "static": static, "random": rnd}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--jobs", type=int, default=1, help="trainings in parallel")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads per training")
+    ap.add_argument("--out", type=Path, default=ROOT / "outputs" / "bench_learning")
+    ap.add_argument("--runs", type=Path, nargs="*", help="summarise these run directories instead of training")
+    ap.add_argument("--extra", nargs="*", default=[], help="extra Hydra overrides for train/sac.py")
+    ap.add_argument("--doc", type=Path, default=ROOT / "docs" / "results_learning.md")
+    ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "figures" / "learning_curve.png")
+    args = ap.parse_args()
+
+    if args.runs:
+        runs = list(args.runs)
+    else:
+        with ThreadPoolExecutor(max_workers=args.jobs) as ex:
+            runs = list(ex.map(lambda s: train_seed(s, args.out, args.extra, args.threads), args.seeds))
+    data = [curves(r) for r in runs]
+    summaries = [json.loads((r / "summary.json").read_text()) for r in runs]
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = min(len(d["policy"]) for d in data)
+    wall = np.stack([d["wall_s"][:n] for d in data]) / 60.0
+    pol = np.stack([d["policy"][:n] for d in data])
+    oracle = float(np.mean([d["oracle"][-1] for d in data]))
+    static = float(np.mean([d["static"][-1] for d in data]))
+    rnd = float(np.mean([d["random"][-1] for d in data]))
+    frac = pol / oracle
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for i in range(len(data)):
+        ax.plot(wall[i], pol[i], color="C0", alpha=0.35, lw=1)
+    ax.plot(wall.mean(0), pol.mean(0), color="C0", lw=2, label=f"SAC (mean of {len(data)} seeds)")
+    ax.fill_between(wall.mean(0), pol.min(0), pol.max(0), color="C0", alpha=0.15, label="min-max over seeds")
+    ax.axhline(oracle, color="C2", ls="--", label="DP oracle")
+    ax.axhline(0.95 * oracle, color="C2", ls=":", label="95 % of oracle")
+    ax.axhline(static, color="C1", ls="--", label="static (SU)")
+    ax.axhline(rnd, color="C3", ls="--", label="random policy")
+    ax.set_xlabel("training wall time [min]")
+    ax.set_ylabel("Σ_k R̄(k) on the paper scenario [bit/s]")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    args.figure.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.figure, dpi=110)
+
+    final = frac[:, -1]
+    best_t = [float(w[np.argmax(f >= 0.95)]) if (f >= 0.95).any() else None for w, f in zip(wall, frac)]
+    cmd = "python eval/bench_learning.py " + " ".join(sys.argv[1:])
+    lines = [
+        "## Learning benchmark (issue 5)",
+        "",
+        f"Command: `{cmd.strip()}`  ",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch threads per run {args.threads}; "
+        f"date {dt.date.today().isoformat()}.",
+        "",
+        "![learning curve](figures/learning_curve.png)",
+        "",
+        "| seed | final Σ R̄ [bit/s] | fraction of oracle | minutes to 95 % | frames | wall [min] |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for s, f, t in zip(summaries, final, best_t):
+        lines.append(
+            f"| {s['seed']} | {s['eval']['eval/policy/paper/sum_min_rate_bps']:.4g} | {f:.3f} | "
+            f"{'not reached' if t is None else f'{t:.1f}'} | {s['frames']} | {s['wall_time_s'] / 60:.1f} |"
+        )
+    lines += [
+        "",
+        f"Oracle {oracle:.4g}, static (SU) {static:.4g}, random policy {rnd:.4g} bit/s. "
+        f"Mean final fraction of the oracle {final.mean():.3f} (min {final.min():.3f}, max {final.max():.3f}).",
+        "",
+    ]
+    args.doc.write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
