@@ -88,6 +88,61 @@ def cumulative_length(vertices: Tensor) -> Tensor:
     return torch.cat([torch.zeros_like(seg[..., :1]), seg.cumsum(-1)], -1)
 
 
+@dataclass
+class TrackSegments:
+    """Per-polyline data for :func:`point_on_segments`, precomputed once per track (a train's
+    track never changes during an episode, so the simulator builds this at reset).
+
+    Attributes:
+        start: ``[..., P-1, 3]`` segment start vertices.
+        tangent: ``[..., P-1, 3]`` unit tangents (``seg / max(|seg|, 1e-9)``).
+        s0: ``[..., P-1]`` arc length at each segment start.
+        cum_len: ``[..., P]`` contiguous arc lengths (searched).
+        first, last: ``[...]`` long, first and last segments of positive length.
+    """
+
+    start: Tensor
+    tangent: Tensor
+    s0: Tensor
+    cum_len: Tensor
+    first: Tensor
+    last: Tensor
+
+    def index_put_(self, idx: Tensor, other: TrackSegments) -> None:
+        """Overwrite the entries ``idx`` (of the first dimension) with ``other``'s."""
+        for name in ("start", "tangent", "s0", "cum_len", "first", "last"):
+            getattr(self, name)[idx] = getattr(other, name)
+
+
+def track_segments(vertices: Tensor, cum_len: Tensor) -> TrackSegments:
+    """:class:`TrackSegments` of polylines ``[..., P, 3]`` with arc lengths ``[..., P]``."""
+    p = vertices.shape[-2]
+    seg_len_all = cum_len[..., 1:] - cum_len[..., :-1]
+    # first / last segment with positive length (padding repeats the final vertex)
+    pos_seg = seg_len_all > 1e-9
+    idx = torch.arange(p - 1, device=vertices.device).expand_as(seg_len_all)
+    last_real = torch.where(pos_seg, idx, torch.zeros_like(idx)).amax(-1)
+    first_real = torch.where(pos_seg, idx, torch.full_like(idx, p)).amin(-1).clamp_max(p - 2)
+    a = vertices[..., :-1, :]
+    seg = vertices[..., 1:, :] - a
+    seg_len = torch.linalg.vector_norm(seg, dim=-1).clamp_min(1e-9)
+    tangent = seg / seg_len.unsqueeze(-1)
+    return TrackSegments(a.contiguous(), tangent, cum_len[..., :-1].contiguous(), cum_len.contiguous(), first_real, last_real)
+
+
+def point_on_segments(seg: TrackSegments, s_m: Tensor) -> tuple[Tensor, Tensor]:
+    """Position and unit tangent at arc length ``s_m`` (``[...]``) on precomputed segments;
+    outside ``[0, length]`` the end segments are extended."""
+    k = torch.searchsorted(seg.cum_len, s_m.unsqueeze(-1).contiguous(), right=True).squeeze(-1) - 1
+    k = torch.minimum(torch.maximum(k, seg.first), seg.last)
+    k3 = k[..., None, None].expand(*k.shape, 1, 3)
+    a = seg.start.gather(-2, k3).squeeze(-2)
+    tangent = seg.tangent.gather(-2, k3).squeeze(-2)
+    s0 = seg.s0.gather(-1, k.unsqueeze(-1)).squeeze(-1)
+    pos = a + tangent * (s_m - s0).unsqueeze(-1)
+    return pos, tangent
+
+
 def point_on_track(vertices: Tensor, cum_len: Tensor, s_m: Tensor) -> tuple[Tensor, Tensor]:
     """Position and unit tangent at arc length ``s_m`` on polylines.
 
@@ -97,26 +152,10 @@ def point_on_track(vertices: Tensor, cum_len: Tensor, s_m: Tensor) -> tuple[Tens
         s_m: ``[...]`` arc lengths; outside ``[0, length]`` the end segments are extended.
 
     Returns:
-        ``(position [..., 3], tangent [..., 3])``.
+        ``(position [..., 3], tangent [..., 3])``. Same as
+        ``point_on_segments(track_segments(vertices, cum_len), s_m)``.
     """
-    p = vertices.shape[-2]
-    # segment index k with cum_len[k] <= s < cum_len[k+1]; zero-length (padding) segments skipped
-    k = torch.searchsorted(cum_len.contiguous(), s_m.unsqueeze(-1).contiguous(), right=True).squeeze(-1) - 1
-    seg_len_all = cum_len[..., 1:] - cum_len[..., :-1]
-    # last segment with positive length (padding repeats the final vertex)
-    pos_seg = seg_len_all > 1e-9
-    idx = torch.arange(p - 1, device=vertices.device).expand_as(seg_len_all)
-    last_real = torch.where(pos_seg, idx, torch.zeros_like(idx)).amax(-1)
-    first_real = torch.where(pos_seg, idx, torch.full_like(idx, p)).amin(-1).clamp_max(p - 2)
-    k = torch.minimum(torch.maximum(k, first_real), last_real)
-    a = vertices.gather(-2, k[..., None, None].expand(*k.shape, 1, 3)).squeeze(-2)
-    b = vertices.gather(-2, (k + 1)[..., None, None].expand(*k.shape, 1, 3)).squeeze(-2)
-    s0 = cum_len.gather(-1, k.unsqueeze(-1)).squeeze(-1)
-    seg = b - a
-    seg_len = torch.linalg.vector_norm(seg, dim=-1).clamp_min(1e-9)
-    tangent = seg / seg_len.unsqueeze(-1)
-    pos = a + tangent * (s_m - s0).unsqueeze(-1)
-    return pos, tangent
+    return point_on_segments(track_segments(vertices, cum_len), s_m)
 
 
 @dataclass

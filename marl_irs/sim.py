@@ -55,7 +55,14 @@ from torch import Tensor
 from marl_irs.assignment import solve
 from marl_irs.channel import element_weights, rates_from_weights, train_rates
 from marl_irs.config import EnvConfig
-from marl_irs.geometry import TrainState, move_uavs, pairwise_distance, point_on_track
+from marl_irs.geometry import (
+    TrackSegments,
+    TrainState,
+    move_uavs,
+    pairwise_distance,
+    point_on_segments,
+    track_segments,
+)
 from marl_irs.scenario import Scenario, make_scenarios, paper_scenario
 
 __all__ = [
@@ -316,14 +323,14 @@ class Simulator:
         from marl_irs.scenario import scenario_to
 
         sc = scenario_to(sc, self.dtype, self.device)
-        tv, tcl = _gather_tracks(sc.trains)
-        pos0, tan0 = point_on_track(tv, tcl, sc.trains.s_m)
+        seg = track_segments(*_gather_tracks(sc.trains))
+        pos0, tan0 = point_on_segments(seg, sc.trains.s_m)
         rates0, train_of0 = slot_rates(self.cfg, sc.bs_m, sc.uav_start_m, pos0, seed=self._assign_seed())
         if full:
             self.bs = sc.bs_m.clone()
             self.uav = sc.uav_start_m.clone()
             self.trains = TrainState(*(x.clone() for x in dataclasses.astuple(sc.trains)))
-            self._tv, self._tcl = tv.contiguous(), tcl.contiguous()
+            self._seg = seg
             self._tpos, self._tvel = pos0, tan0 * sc.trains.v_mps.unsqueeze(-1)
             self.t = torch.zeros(self.batch_size, dtype=torch.long, device=self.device)
             self.rates = rates0
@@ -348,8 +355,7 @@ class Simulator:
             tr.track_of[idx] = sv.track_of
             tr.s_m[idx] = sv.s_m
             tr.v_mps[idx] = sv.v_mps
-            self._tv[idx] = tv
-            self._tcl[idx] = tcl
+            self._seg.index_put_(idx, seg)
             self._tpos = self._tpos.index_put((idx,), pos0)
             self._tvel = self._tvel.index_put((idx,), tan0 * sv.v_mps.unsqueeze(-1))
             self.t[idx] = 0
@@ -377,14 +383,15 @@ class Simulator:
         """Positions and velocities ``[..., B, M, 3]`` of the trains at arc lengths ``s_m``
         (``[..., B, M]``) on their tracks: the known schedule, e.g.
         ``sim.train_positions(sim.trains.advanced(k * dt).s_m)``."""
-        shape = s_m.shape
-        tv = self._tv.expand(*shape, *self._tv.shape[-2:])
-        tcl = self._tcl.expand(*shape, self._tcl.shape[-1])
-        pos, tan = point_on_track(tv, tcl, s_m)
+        seg = self._seg
+        if s_m.dim() > 2:
+            lead = s_m.shape[:-2]
+            seg = TrackSegments(*(x.expand(*lead, *x.shape).contiguous() for x in (seg.start, seg.tangent, seg.s0, seg.cum_len, seg.first, seg.last)))
+        pos, tan = point_on_segments(seg, s_m)
         return pos, tan * self.trains.v_mps.unsqueeze(-1)
 
     def _update_trains(self) -> None:
-        pos, tan = point_on_track(self._tv, self._tcl, self.trains.s_m)
+        pos, tan = point_on_segments(self._seg, self.trains.s_m)
         self._tpos, self._tvel = pos, tan * self.trains.v_mps.unsqueeze(-1)
 
     def step(self, action: Tensor) -> StepOutput:

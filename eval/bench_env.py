@@ -1,0 +1,162 @@
+"""Environment throughput: env-steps/s of the batched TorchRL env, the PettingZoo ParallelEnv
+(raw loop and through ``PettingZooWrapper``) and the simulator core, with a breakdown of one
+batched step into channel, assignment and the rest.
+
+    python eval/bench_env.py                 # full matrix (several minutes)
+    python eval/bench_env.py --quick         # B <= 256, fewer cases
+    python eval/bench_env.py --threads 1     # torch intra-op threads (default: torch's)
+
+Prints a markdown table (and ``--json PATH`` writes the raw numbers). Random actions in
+``[-1, 1]^3``, the paper layout (``layout="paper"``, 40-slot episodes, auto-reset), default
+channel (exact per-element) unless the row says ``far_field``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import time
+import warnings
+
+import numpy as np
+import torch
+
+warnings.filterwarnings("ignore")
+
+from marl_irs.assignment import AssignmentTimeLimitWarning  # noqa: E402
+from marl_irs.envs import IRSUAVBatchedEnv, IRSUAVParallelEnv, build_config  # noqa: E402
+from marl_irs.sim import Simulator, assign, channel_weights  # noqa: E402
+
+warnings.simplefilter("ignore", AssignmentTimeLimitWarning)
+
+
+def _timed(fn, min_s: float, max_steps: int, warmup: int = 2) -> tuple[float, int]:
+    """Seconds per call of ``fn`` (after ``warmup`` calls), running >= ``min_s`` or ``max_steps``."""
+    for _ in range(warmup):
+        fn()
+    n, t0 = 0, time.perf_counter()
+    while n < max_steps and (n == 0 or time.perf_counter() - t0 < min_s):
+        fn()
+        n += 1
+    return (time.perf_counter() - t0) / n, n
+
+
+def bench_batched(b: int, n_uav: int, method: str, far_field: bool, min_s: float, max_steps: int) -> dict:
+    env = IRSUAVBatchedEnv(b, n_uav=n_uav, assignment=method, channel={"far_field": far_field}, seed=0)
+    g = torch.Generator().manual_seed(0)
+    acts = torch.rand(8, b, n_uav, 3, generator=g) * 2 - 1
+    state = {"td": env.reset(), "i": 0}
+
+    def step():
+        td = state["td"]
+        td.set(("uav", "action"), acts[state["i"] % 8])
+        state["i"] += 1
+        _, state["td"] = env.step_and_maybe_reset(td)
+
+    dt, n = _timed(step, min_s, max_steps, warmup=1 if method == "exact" else 2)
+    return {"front_end": "IRSUAVBatchedEnv", "B": b, "U": n_uav, "assignment": method, "far_field": far_field,
+            "ms_per_step": dt * 1e3, "env_steps_per_s": b / dt, "steps_timed": n}
+
+
+def bench_parallel(n_uav: int, method: str, wrapped: bool, min_s: float, max_steps: int) -> dict:
+    env = IRSUAVParallelEnv(n_uav=n_uav, assignment=method, seed=0)
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (8, n_uav, 3)).astype(np.float32)
+    if wrapped:
+        from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+        w = PettingZooWrapper(env, categorical_actions=False, use_mask=False, seed=0)
+        ta = torch.from_numpy(acts)
+        state = {"td": w.reset(), "i": 0}
+
+        def step():
+            td = state["td"]
+            td.set(("uav", "action"), ta[state["i"] % 8])
+            state["i"] += 1
+            _, state["td"] = w.step_and_maybe_reset(td)
+    else:
+        env.reset(seed=0)
+        agents = env.possible_agents
+        dicts = [{a: acts[k, i] for i, a in enumerate(agents)} for k in range(8)]
+        state = {"i": 0}
+
+        def step():
+            env.step(dicts[state["i"] % 8])
+            state["i"] += 1
+            if not env.agents:
+                env.reset()
+
+    dt, n = _timed(step, min_s, max_steps, warmup=1 if method == "exact" else 5)
+    return {"front_end": "PettingZooWrapper(IRSUAVParallelEnv)" if wrapped else "IRSUAVParallelEnv (raw loop)",
+            "B": 1, "U": n_uav, "assignment": method, "far_field": False,
+            "ms_per_step": dt * 1e3, "env_steps_per_s": 1 / dt, "steps_timed": n}
+
+
+def breakdown(b: int, n_uav: int, method: str, far_field: bool, min_s: float) -> dict:
+    """ms per step of Simulator.step and, at the same state, of its channel and assignment calls."""
+    sim = Simulator(build_config(n_uav=n_uav, assignment=method, channel={"far_field": far_field}), b, seed=0)
+    a = torch.rand(b, n_uav, 3, generator=torch.Generator().manual_seed(0)) * 2 - 1
+
+    def step():
+        out = sim.step(a)
+        if bool(out.done.any()):
+            sim.reset(out.done)
+
+    total, _ = _timed(step, min_s, 10**6)
+    tpos, _ = sim.train_kinematics()
+    ch, _ = _timed(lambda: channel_weights(sim.cfg, sim.bs, sim.uav, tpos), min_s, 10**6)
+    w = channel_weights(sim.cfg, sim.bs, sim.uav, tpos)
+    asg, _ = _timed(lambda: assign(w, method, rel_gap=sim.cfg.assignment_rel_gap), min_s, 10**6)
+    return {"B": b, "U": n_uav, "assignment": method, "far_field": far_field, "step_ms": total * 1e3,
+            "channel_ms": ch * 1e3, "assignment_ms": asg * 1e3, "rest_ms": (total - ch - asg) * 1e3}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="B <= 256 and fewer cases")
+    ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
+    ap.add_argument("--min-s", type=float, default=2.0, help="minimum timed seconds per case")
+    ap.add_argument("--json", default=None, help="write the raw numbers here")
+    args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    sizes = (1, 256) if args.quick else (1, 256, 4096)
+    rows = []
+    for u in (1, 4):
+        for method in ("fast", "exact"):
+            for b in sizes:
+                if method == "exact" and (b > 256 or (u == 4 and b > 1)):
+                    continue  # CP-SAT per instance: seconds per step (see the notes)
+                rows.append(bench_batched(b, u, method, False, args.min_s, 10**6 if method == "fast" else 3))
+            rows.append(bench_parallel(u, method, False, args.min_s, 10**6 if method == "fast" else 20))
+            rows.append(bench_parallel(u, method, True, args.min_s, 10**6 if method == "fast" else 20))
+        for b in sizes:
+            rows.append(bench_batched(b, u, "fast", True, args.min_s, 10**6))
+    parts = [breakdown(b, 1, "fast", ff, args.min_s) for b in sizes for ff in (False, True)]
+    meta = {
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}",
+        "threads": torch.get_num_threads(),
+        "loadavg_end": os.getloadavg(),
+    }
+    print(f"# bench_env  {meta}")
+    print("| front-end | B | U | assignment | channel | ms/step | env-steps/s |")
+    print("|---|---:|---:|---|---|---:|---:|")
+    for r in rows:
+        ch = "far_field" if r["far_field"] else "exact"
+        print(f"| {r['front_end']} | {r['B']} | {r['U']} | {r['assignment']} | {ch} | {r['ms_per_step']:.3f} | {r['env_steps_per_s']:,.0f} |")
+    print("\n| Simulator.step, U=1, fast | B | channel | step ms | channel ms | assignment ms | rest ms |")
+    print("|---|---:|---|---:|---:|---:|---:|")
+    for p in parts:
+        ch = "far_field" if p["far_field"] else "exact"
+        print(f"| | {p['B']} | {ch} | {p['step_ms']:.2f} | {p['channel_ms']:.2f} | {p['assignment_ms']:.2f} | {p['rest_ms']:.2f} |")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"meta": meta, "rows": rows, "breakdown": parts}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
