@@ -31,11 +31,11 @@ optim:
   alpha_init: 1.0         # initial entropy temperature (tuned automatically, target entropy -3 per UAV)
   reward_scale: 0.1       # env rewards x this before the loss (SAC reward scale: per-slot rewards O(1))
   batch_size: 256         # transitions per gradient step
-  updates_per_frame: 0.025  # gradient steps per collected env-step (UTD); 64 per batch of 2560
+  updates_per_frame: 0.1   # gradient steps per collected env-step (UTD); 256 per batch of 2560
   max_grad_norm: 10.0     # gradient-norm clipping (0 = off)
 
 collector:
-  total_frames: 600000    # env-steps in the whole run
+  total_frames: 300000    # env-steps in the whole run
   frames_per_batch: null  # null = num_envs * horizon (one episode per env per batch)
   init_random_frames: 10240  # uniformly random actions first (4 batches)
 
@@ -44,7 +44,7 @@ buffer:
   in_checkpoint: true     # save the buffer with each checkpoint, for an exact resume
 
 eval:
-  every_batches: 25       # evaluate every N batches (0 = only at the end)
+  every_batches: 10       # evaluate every N batches (0 = only at the end)
   random_scenarios: 4     # held-out random-layout scenarios besides the paper scenario
   scenario_seed: 2024     # seed of the held-out scenarios (disjoint from training seeds)
   assignment: exact       # assignment used in evaluation: exact (CP-SAT) | fast | equal | random

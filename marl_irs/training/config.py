@@ -53,7 +53,7 @@ class OptimConfig:
     alpha_init: float = 1.0  #: initial entropy temperature
     reward_scale: float = 0.1  #: env rewards are multiplied by this before the loss (SAC's reward scale)
     batch_size: int = 256  #: transitions per gradient step
-    updates_per_frame: float = 0.025  #: gradient steps per collected env-step (UTD ratio)
+    updates_per_frame: float = 0.1  #: gradient steps per collected env-step (UTD ratio)
     max_grad_norm: float = 10.0  #: gradient clipping (0 = off)
 
     def validate(self, p: str) -> None:
@@ -72,7 +72,7 @@ class OptimConfig:
 class CollectorConfig:
     """Data collection (``torchrl.collectors.Collector``)."""
 
-    total_frames: int = 600_000  #: env-steps to collect in the whole run
+    total_frames: int = 300_000  #: env-steps to collect in the whole run
     frames_per_batch: int | None = None  #: None = num_envs * horizon (one episode per env)
     init_random_frames: int = 10_240  #: uniformly random actions first
 
@@ -98,7 +98,7 @@ class BufferConfig:
 class EvalConfig:
     """Evaluation on fixed held-out scenarios, deterministic actions."""
 
-    every_batches: int = 20  #: evaluate every this many collected batches (0 = only at the end)
+    every_batches: int = 10  #: evaluate every this many collected batches (0 = only at the end)
     random_scenarios: int = 4  #: held-out random-layout scenarios besides the paper one
     scenario_seed: int = 2024  #: seed of the held-out scenarios (never used for training)
     assignment: str = "exact"  #: assignment method during evaluation
