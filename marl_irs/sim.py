@@ -85,14 +85,22 @@ def channel_weights(cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor) ->
 
 
 def assign(
-    weights: Tensor, method: str, *, rel_gap: float = 0.0, seed: int | None = None
+    weights: Tensor,
+    method: str,
+    *,
+    rel_gap: float = 0.0,
+    seed: int | None = None,
+    time_limit_s: float | None = None,
 ) -> Tensor:
     """``train_of [..., N]`` (long) from :func:`marl_irs.assignment.solve` for weights ``[..., N, M]``
     (batch dimensions flattened into one batched call)."""
     n, m = weights.shape[-2:]
     batch = weights.shape[:-2]
     flat = weights if len(batch) <= 1 else weights.reshape(-1, n, m)
-    kw = {"rel_gap": rel_gap} if method == "exact" else {"seed": seed} if method == "random" else {}
+    if method == "exact":
+        kw = {"rel_gap": rel_gap, "time_limit_s": time_limit_s}
+    else:
+        kw = {"seed": seed} if method == "random" else {}
     out = solve(flat, method, **kw).train_of
     return out.reshape(*batch, n)
 
@@ -115,7 +123,7 @@ def slot_rates(
     """
     method = method or cfg.assignment
     w = channel_weights(cfg, bs, uavs, trains)
-    train_of = assign(w, method, rel_gap=cfg.assignment_rel_gap, seed=seed)
+    train_of = assign(w, method, rel_gap=cfg.assignment_rel_gap, seed=seed, time_limit_s=cfg.assignment_time_limit_s)
     if cfg.rate_model == "coherent" and cfg.phase_bits is not None:
         rates = train_rates(bs, uavs, trains, train_of, cfg.channel, "coherent", cfg.phase_bits)
     else:
