@@ -123,7 +123,7 @@ def slot_rates(
     """
     method = method or cfg.assignment
     w = channel_weights(cfg, bs, uavs, trains)
-    train_of = assign(w, method, rel_gap=cfg.assignment_rel_gap, seed=seed, time_limit_s=cfg.assignment_time_limit_s)
+    train_of = assign(w, method, rel_gap=cfg.assignment_rel_gap, seed=seed)
     if cfg.rate_model == "coherent" and cfg.phase_bits is not None:
         rates = train_rates(bs, uavs, trains, train_of, cfg.channel, "coherent", cfg.phase_bits)
     else:
