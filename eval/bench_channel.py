@@ -51,22 +51,43 @@ def inputs(b: int, n_train: int, dtype: torch.dtype, seed: int = 0):
     return bs.to(dtype), uav.to(dtype), tr.to(dtype)
 
 
-def time_call(fn, repeats: int, min_time_s: float) -> float:
-    """Median seconds per call over ``repeats`` timed calls (after two warm-ups), each timed
-    call looping until ``min_time_s`` has passed."""
+def time_call(fn, repeats: int, min_time_s: float) -> tuple[float, float]:
+    """Median wall-clock and process-CPU seconds per call over ``repeats`` timed rounds (after
+    two warm-ups), each round looping until ``min_time_s`` of wall-clock time has passed."""
     fn()
     fn()
-    per_call = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        n, t0 = 0, time.perf_counter()
+        n, t0, c0 = 0, time.perf_counter(), time.process_time()
         while True:
             fn()
             n += 1
             dt = time.perf_counter() - t0
             if dt >= min_time_s:
                 break
-        per_call.append(dt / n)
-    return statistics.median(per_call)
+        wall.append(dt / n)
+        cpu.append((time.process_time() - c0) / n)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def naive_weights(bs, uav, tr, p: ChannelParams, model: str):
+    """Baseline: a direct eager transcription of DESIGN.md §2 (per-element positions, norms,
+    cosines, log-domain SNR, softplus), as one would first write it."""
+    from marl_irs.geometry import element_positions
+
+    q, to_rate = p.pattern_exponent, p.bandwidth_hz / math.log(2.0)
+    pos = element_positions(uav, p)  # [B, N, 3]
+    vb = pos - bs.unsqueeze(-2)
+    vt = pos.unsqueeze(-2) - tr.unsqueeze(-3)  # [B, N, M, 3]
+    db, dt = torch.linalg.vector_norm(vb, dim=-1), torch.linalg.vector_norm(vt, dim=-1)
+    log_g = (
+        p.log_gain_constant()
+        + (q * torch.log(vb[..., 2].clamp_min(1e-30)) - (q + p.delta_bu) * torch.log(db)).unsqueeze(-1)
+        + q * torch.log(vt[..., 2].clamp_min(1e-30)) - (q + p.delta_ut) * torch.log(dt)
+    )
+    if model == "additive":
+        return torch.nn.functional.softplus(log_g) * to_rate
+    return torch.exp(0.5 * log_g)
 
 
 def run(args) -> tuple[list[dict], list[str]]:
@@ -81,12 +102,16 @@ def run(args) -> tuple[list[dict], list[str]]:
                 bs, uav, tr = inputs(b, 4, dtype)
                 n_w = b * side * side * 4
                 for model in ("additive", "coherent"):
-                    for path, p in (("exact", p_exact), ("far-field", p_far)):
+                    paths = [("exact", element_weights, p_exact), ("far-field", element_weights, p_far)]
+                    if b > 1 and dtype == torch.float32:
+                        paths.append(("naive baseline", naive_weights, p_exact))
+                    for path, fn, p in paths:
                         with torch.no_grad():
-                            sec = time_call(lambda a=(bs, uav, tr, p, model): element_weights(*a), args.repeats, args.min_time)
+                            sec, cpu = time_call(lambda a=(bs, uav, tr, p, model), fn=fn: fn(*a), args.repeats, args.min_time)
                         rows.append(
                             dict(threads=threads, dtype=str(dtype).replace("torch.", ""), model=model, path=path,
-                                 batch=b, array=f"{side}x{side}", weights=n_w, ms=sec * 1e3, rate=n_w / sec)
+                                 batch=b, array=f"{side}x{side}", weights=n_w, ms=sec * 1e3, rate=n_w / sec,
+                                 cpu_rate=n_w / max(cpu, 1e-9))
                         )
                         print(_fmt_row(rows[-1]), flush=True)
     # accuracy on the benchmark's own inputs
@@ -108,10 +133,11 @@ def run(args) -> tuple[list[dict], list[str]]:
 
 def _fmt_row(r: dict) -> str:
     return (f"| {r['threads']} | {r['dtype']} | {r['model']} | {r['path']} | {r['batch']} | {r['array']} | "
-            f"{r['weights']:,} | {r['ms']:.3f} | {r['rate'] / 1e6:,.1f} |")
+            f"{r['weights']:,} | {r['ms']:.3f} | {r['rate'] / 1e6:,.1f} | {r['cpu_rate'] / 1e6:,.1f} |")
 
 
-HEADER = "| threads | dtype | model | path | B | array | weights/call | ms/call | M weights/s |\n|---|---|---|---|---|---|---|---|---|"
+HEADER = ("| threads | dtype | model | path | B | array | weights/call | ms/call | M weights/s | M weights/CPU-s |\n"
+          "|---|---|---|---|---|---|---|---|---|---|")
 
 
 def report(rows: list[dict], notes: list[str], args, load0: tuple[float, float, float]) -> str:
@@ -128,7 +154,11 @@ def report(rows: list[dict], notes: list[str], args, load0: tuple[float, float, 
         "Paper-size environments: 1 UAV, 10 x 10 elements, 4 trains (400 weights each); the last "
         "rows of each block are one 100 x 100-element array (B = 1, 40,000 weights). `exact` "
         "evaluates every element; `far-field` evaluates each UAV's centre and repeats it "
-        "(error bound in docs/model.md). Median of repeats, no autograd.",
+        "(error bound in docs/model.md); `naive baseline` is a direct eager transcription of the "
+        "formulas (`naive_weights` in the script), run in the same process for a load-independent ratio. "
+        "Median of repeats, no autograd. `M weights/s` is wall-clock throughput; `M weights/CPU-s` "
+        "divides by this process's CPU time instead (all its threads), which discounts time the "
+        "scheduler gave to other jobs but not their cache and memory-bandwidth contention.",
         "",
         HEADER,
         *[_fmt_row(r) for r in rows],
@@ -141,13 +171,21 @@ def report(rows: list[dict], notes: list[str], args, load0: tuple[float, float, 
         for r in sel:
             verdict = "meets" if r["rate"] >= TARGET else "misses"
             lines.append(f"- Target >= 1e8 weights/s (exact, float32, B = {r['batch']}, {r['model']}, {threads} thread(s)): "
-                         f"{r['rate'] / 1e6:.0f} M/s, {verdict} it.")
+                         f"{r['rate'] / 1e6:.0f} M/s wall-clock, {verdict} it "
+                         f"({r['cpu_rate'] / 1e6:.0f} M/s per CPU-second).")
     for threads in args.threads:
-        ex = [r for r in rows if r["threads"] == threads and r["batch"] == max(args.batches) and r["dtype"] == "float32" and r["model"] == "additive"]
-        e = next((r for r in ex if r["path"] == "exact"), None)
-        f = next((r for r in ex if r["path"] == "far-field"), None)
-        if e and f:
-            lines.append(f"- Far-field / exact speed ratio (float32, additive, B = {e['batch']}, {threads} thread(s)): {e['ms'] / f['ms']:.1f}x.")
+        for model in ("additive", "coherent"):
+            ex = [r for r in rows if r["threads"] == threads and r["batch"] == max(args.batches) and r["dtype"] == "float32"
+                  and r["model"] == model and r["array"] == "10x10"]
+            e = next((r for r in ex if r["path"] == "exact"), None)
+            f = next((r for r in ex if r["path"] == "far-field"), None)
+            n = next((r for r in ex if r["path"] == "naive baseline"), None)
+            if e and f and n:
+                lines.append(
+                    f"- float32, {model}, B = {e['batch']}, {threads} thread(s): exact is {n['ms'] / e['ms']:.1f}x the naive "
+                    f"baseline; far-field is {e['ms'] / f['ms']:.1f}x the exact path; exact at "
+                    f"{e['cpu_rate'] / 1e6:.0f} M weights per CPU-second."
+                )
     return "\n".join(lines) + "\n"
 
 

@@ -569,11 +569,12 @@ def element_weights(
 
 
 def _log1p_poly(y: Tensor, c: float, terms: int) -> Tensor:
-    """``1 - (c y)/2 + (c y)^2/3 - ... `` (``terms`` terms), so that ``y * poly = log(1 + c y) / c``."""
-    poly = torch.full_like(y, (-1) ** (terms - 1) / terms)
-    for k in range(terms - 2, -1, -1):
-        poly = torch.addcmul(torch.full_like(y, (-1) ** k / (k + 1)), poly, y, value=c)
-    return poly
+    """``1 - (c y)/2 + (c y)^2/3 - ...`` (``terms`` terms), so that ``y * poly = log(1 + c y) / c``;
+    Horner in ``y`` with coefficients ``a_k = (-c)^k / (k + 1)``."""
+    poly = torch.mul(y, (-c) ** (terms - 1) / terms)
+    for k in range(terms - 2, 0, -1):
+        poly = poly.add_((-c) ** k / (k + 1)).mul_(y)
+    return poly.add_(1.0)
 
 
 def served_weight(weights: Tensor, train_of: Tensor) -> Tensor:
