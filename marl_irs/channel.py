@@ -18,9 +18,10 @@ separates in the element's row and column. The exact per-element computation is 
 1. in float64, per UAV and train (small): ``log g`` at the UAV centre and the coefficients of
    the squared-distance ratios ``r = d_n^2 / d_c^2`` (~``1 +- 1e-3`` in the paper case);
 2. at full size ``[..., U*N, M]``, in the input dtype: ``r_t = X_i + Y_j``, one log, one fused
-   add, one exp and one multiply (plus one fused multiply-add for ``log(1 + g)``), in place in
-   a reused buffer when no gradient is needed, laid out rows-innermost; the last operation
-   writes the ``[..., U*N, M]`` output directly.
+   add, one exp (``g_n / g_c``) and one multiply by the centre value (for the additive model the
+   exact centre rate, when ``log(1 + g)`` is linear in ``g`` to the dtype's precision across the
+   array; otherwise a per-element series or softplus), in place in a reused buffer when no
+   gradient is needed, laid out rows-innermost; the last operation writes the output directly.
 
 Because the full-size exponent is only the small deviation from the centre value, float32
 results stay within ~1e-6 of float64. ``ChannelParams.far_field=True`` evaluates every element at
@@ -322,6 +323,7 @@ def _exact_exponent(
     dtype: torch.dtype,
     inplace: bool,
     exponentiate: bool = False,
+    centre: Tensor | None = None,
 ) -> tuple[Tensor, Tensor | None, bool]:
     """``e = scale * (log g + shift)`` for every element, exactly (no far-field approximation).
 
@@ -336,7 +338,8 @@ def _exact_exponent(
 
     Returns ``(e, None, batch_inner)``, or with ``exponentiate`` ``(exp(e - e_centre),
     exp(e_centre), batch_inner)``, the second broadcastable against the first (the caller
-    multiplies, fused with its last operation).
+    multiplies, fused with its last operation); ``centre`` ``[K, M]`` replaces ``exp(e_centre)``
+    when given.
     """
     k, m = sm.lc.shape
     wd, device = sm.lc.dtype, sm.lc.device
@@ -350,7 +353,7 @@ def _exact_exponent(
     cby = torch.stack([2.0 * sm.v_b[:, 1] * inv_b, inv_b], 1)  # [K, 2]
     head = scale * (sm.lc + shift)  # [K, M]
     if exponentiate:
-        head = torch.exp(head)
+        head = torch.exp(head) if centre is None else centre
     lo_t, lo_b = eps2 * inv_t, eps2 * inv_b
     close_t, close_b = sm.close_t, sm.close_b  # an element may be closer than eps
     batch_inner = k >= BATCH_INNER_MIN_ROWS
@@ -506,8 +509,9 @@ def element_weights(
     ``a[n, m] = sqrt(g[n, m])`` whose in-phase sum sets the train SNR (DESIGN.md §2).
 
     Accuracy: float32 results are within ~1e-6 (relative) of float64 ones. ``log(1 + g)`` is
-    evaluated by its series when every ``g`` is small enough for it to reach the dtype's
-    precision in a few terms (always so with the paper's values), else as ``softplus(log g)``.
+    evaluated exactly at each UAV's centre and scaled per element when that is exact to the
+    dtype's precision (float32 with the paper's values), else by its series when a few terms
+    reach the dtype's precision, else as ``softplus(log g)``.
 
     Args:
         bs: ``[..., 3]``; uavs: ``[..., U, 3]``; trains: ``[..., M, 3]`` (metres, z up).
@@ -533,12 +537,18 @@ def element_weights(
     # exp(e - e_centre) * exp(e_centre) needs both factors finite: |e - e_centre| <= dev
     split = sm.dev_max <= MAX_SPLIT_DEV
     n_el = p.n_elements
+    centre = None
     if model == "additive":
         terms = _series_terms(log_g_max, dtype)
         if terms is None:  # large SNRs somewhere: softplus(log g) = log(1 + g), overflow-free
             e, _, layout = _exact_exponent(sm, p, 1.0, 0.0, dtype, inplace)
             return _to_logical(torch.nn.functional.softplus(e.clamp(LOG_FLOOR, LOG_CEIL)) * to_rate, layout, sm, n_el)
         scale, shift = 1.0, math.log(to_rate)  # y = (B / ln 2) g
+        # log(1 + g_c x) = x log(1 + g_c) (1 + O(g_c |x - 1| / 2)) for x = g / g_c = e^(+-dev):
+        # when that error is below the dtype's precision, R_n = x_n R_centre (one multiply)
+        g_max = math.exp(min(log_g_max, 0.0))
+        if split and 0.5 * g_max * math.expm1(sm.dev_max) <= torch.finfo(dtype).eps / 4.0:
+            terms, centre = 1, torch.nn.functional.softplus(sm.lc) * to_rate
     else:
         terms, scale, shift = 1, 0.5, 0.0  # a = sqrt(g)
         split = split and log_g_max <= LOG_CEIL
@@ -546,7 +556,7 @@ def element_weights(
         e, _, layout = _exact_exponent(sm, p, scale, shift, dtype, inplace)
         x, head = torch.exp(e.clamp(max=scale * (LOG_CEIL + shift))), None
     else:
-        x, head, layout = _exact_exponent(sm, p, scale, shift, dtype, inplace, exponentiate=True)
+        x, head, layout = _exact_exponent(sm, p, scale, shift, dtype, inplace, exponentiate=True, centre=centre)
     # additive: R = y (1 - c y / 2 + (c y)^2 / 3 - ...) with c = ln 2 / B (terms chosen above)
     c = 1.0 / to_rate
     if inplace:  # the last operation writes the output's final layout directly

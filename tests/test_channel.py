@@ -192,6 +192,21 @@ def test_additive_large_snr_uses_exact_log1p():
         np.testing.assert_allclose(got.double().numpy(), ref_rate(g), rtol=RTOL[dtype])
 
 
+@pytest.mark.parametrize("power_dbm", [10.0, 40.0, 55.0])
+def test_additive_paths_for_growing_snr(power_dbm):
+    # g ~ 1e-7 (rate = x * R_centre), ~1e-4 (two-term series), ~3e-3 (more terms / softplus)
+    p = ChannelParams(tx_power_dbm=power_dbm)
+    rng = np.random.default_rng(11)
+    bs, uav, tr = random_geometries(rng, 80, 1, 4)
+    uav[..., 2] = rng.uniform(50, 80, uav.shape[:-1])
+    for dtype in DTYPES:
+        got = element_weights(as_t(bs, dtype), as_t(uav, dtype), as_t(tr, dtype), p).double().numpy()
+        bs_r, uav_r, tr_r = rounded(bs, dtype), rounded(uav, dtype), rounded(tr, dtype)
+        for k in (0, 41, 79):
+            want = ref_rate(ref_snr(bs_r[k], uav_r[k], tr_r[k], p))
+            np.testing.assert_allclose(got[k], want, rtol=RTOL[dtype], atol=0)
+
+
 def test_float32_agrees_with_float64_at_scale():
     rng = np.random.default_rng(3)
     bs, uav, tr = random_geometries(rng, 300, 1, 4)
