@@ -1,0 +1,16 @@
+# @package _global_
+# eval/scaling.py on a 2-core machine in <= 30 min: 1-4 UAVs x 4-8 trains, 6x6 and 10x10 elements,
+# short trainings (30k env-steps), exact assignment time capped at 2 s per instance.
+train:
+  total_frames: 30000
+  overrides: [env.num_envs=32, collector.init_random_frames=5120, buffer.capacity=50000]
+eval:
+  assign_slots: 3
+  assign_repeats: 1
+  exact_time_limit_s: 2.0
+hydra:
+  sweeper:
+    params:
+      point.n_uav: 1,2,4
+      point.n_train: 4,8
+      point.side: 10

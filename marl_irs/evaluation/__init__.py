@@ -1,0 +1,1 @@
+"""Evaluation: the paper's methods, statistics, figures and reports (eval/paper.py, eval/scaling.py)."""
