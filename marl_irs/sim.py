@@ -53,7 +53,7 @@ import torch
 from torch import Tensor
 
 from marl_irs.assignment import solve
-from marl_irs.channel import element_weights, rates_from_weights, train_rates
+from marl_irs.channel import coherent_rate, element_weights, train_rates
 from marl_irs.config import EnvConfig
 from marl_irs.geometry import (
     TrackSegments,
@@ -91,9 +91,11 @@ def assign(
     rel_gap: float = 0.0,
     seed: int | None = None,
     time_limit_s: float | None = None,
-) -> Tensor:
-    """``train_of [..., N]`` (long) from :func:`marl_irs.assignment.solve` for weights ``[..., N, M]``
-    (batch dimensions flattened into one batched call)."""
+    return_served: bool = False,
+) -> Tensor | tuple[Tensor, Tensor]:
+    """``train_of [..., N]`` (long) from :func:`marl_irs.assignment.solve` for weights
+    ``[..., N, M]`` (batch dimensions flattened into one batched call); with ``return_served``
+    also the served weight ``[..., M]`` of every train (``Assignment.served``)."""
     n, m = weights.shape[-2:]
     batch = weights.shape[:-2]
     flat = weights if len(batch) <= 1 else weights.reshape(-1, n, m)
@@ -101,8 +103,11 @@ def assign(
         kw = {"rel_gap": rel_gap, "time_limit_s": time_limit_s}
     else:
         kw = {"seed": seed} if method == "random" else {}
-    out = solve(flat, method, **kw).train_of
-    return out.reshape(*batch, n)
+    a = solve(flat, method, **kw)
+    train_of = a.train_of.reshape(*batch, n)
+    if return_served:
+        return train_of, a.served.reshape(*batch, m)
+    return train_of
 
 
 def slot_rates(
@@ -116,6 +121,11 @@ def slot_rates(
 ) -> tuple[Tensor, Tensor]:
     """Train rates ``[..., M]`` (bit/s) and the assignment ``train_of [..., U*N]`` of one slot.
 
+    The rates are :func:`marl_irs.channel.rates_from_weights` of the assignment: the served
+    weight ``sum_n 1[train_of[n] = m] w[n, m]`` (which the solver returns) for the additive
+    model, :func:`~marl_irs.channel.coherent_rate` of it for the coherent one, and
+    :func:`~marl_irs.channel.train_rates` with quantised phases if ``cfg.phase_bits`` is set.
+
     Args:
         bs ``[..., 3]``, uavs ``[..., U, 3]``, trains ``[..., M, 3]`` (broadcastable batches).
         method: assignment method (default ``cfg.assignment``).
@@ -123,11 +133,13 @@ def slot_rates(
     """
     method = method or cfg.assignment
     w = channel_weights(cfg, bs, uavs, trains)
-    train_of = assign(w, method, rel_gap=cfg.assignment_rel_gap, seed=seed)
+    train_of, served = assign(w, method, rel_gap=cfg.assignment_rel_gap, seed=seed, return_served=True)
     if cfg.rate_model == "coherent" and cfg.phase_bits is not None:
         rates = train_rates(bs, uavs, trains, train_of, cfg.channel, "coherent", cfg.phase_bits)
+    elif cfg.rate_model == "coherent":
+        rates = coherent_rate(served, cfg.channel)
     else:
-        rates = rates_from_weights(w, train_of, cfg.channel, cfg.rate_model)
+        rates = served
     return rates, train_of
 
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from marl_irs.assignment import solve
-from marl_irs.channel import ChannelParams, element_weights, rates_from_weights
+from marl_irs.channel import ChannelParams, element_weights, rates_from_weights, train_rates
 from marl_irs.config import EnvConfig, UAVConfig
 from marl_irs.geometry import TrainState
 from marl_irs.scenario import make_scenarios
@@ -66,11 +66,11 @@ def test_paper_reset_state():
     assert sim.global_state().shape == (2, sim.state_dim)
 
 
-@pytest.mark.parametrize("n_uav", [1, 2])
-def test_rollout_recomputed_from_channel_and_assignment(n_uav):
+@pytest.mark.parametrize("n_uav,model,bits", [(1, "additive", None), (2, "additive", None), (2, "coherent", None), (1, "coherent", 2)])
+def test_rollout_recomputed_from_channel_and_assignment(n_uav, model, bits):
     """R̄(k), rates, assignment, positions and reward of a random rollout, recomputed directly."""
     cfg = EnvConfig(layout="random", n_uav=n_uav, n_train=3, channel=SMALL, horizon=12,
-                    uav=UAVConfig(separation="none"))
+                    uav=UAVConfig(separation="none"), rate_model=model, phase_bits=bits)
     b = 5
     sim = Simulator(cfg, b, seed=3)
     trains = _clone_trains(sim.trains)
@@ -90,7 +90,10 @@ def test_rollout_recomputed_from_channel_and_assignment(n_uav):
         tpos, _ = trains.positions()
         w = element_weights(bs, sim.uav, tpos, cfg.channel, cfg.rate_model)
         a = solve(w, "fast")
-        rates = rates_from_weights(w, a.train_of, cfg.channel, cfg.rate_model)
+        if bits is None:
+            rates = rates_from_weights(w, a.train_of, cfg.channel, cfg.rate_model)
+        else:
+            rates = train_rates(bs, sim.uav, tpos, a.train_of, cfg.channel, model, bits)
         torch.testing.assert_close(out.train_of, a.train_of)
         torch.testing.assert_close(out.rates, rates, rtol=1e-5, atol=0)
         torch.testing.assert_close(out.min_rate, rates.amin(-1), rtol=1e-5, atol=0)
