@@ -60,6 +60,7 @@ from marl_irs import channel as _ch
 
 __all__ = [
     "Assignment",
+    "AssignmentNotProvenWarning",
     "AssignmentTimeLimitWarning",
     "BOUND_SLACK",
     "DEFAULT_TIME_LIMIT_S",
@@ -81,14 +82,20 @@ BOUND_SLACK = 1e-12
 DEFAULT_TIME_LIMIT_S = 10.0
 METHODS: tuple[str, ...] = ("exact", "fast", "equal", "random")
 #: CP-SAT is used on at most this many element-train pairs (after merging identical rows).
-CPSAT_MAX_PAIRS = 40_000
+CPSAT_MAX_PAIRS = 8_000
 #: CP-SAT integer scale: objective values around 2**40 (rounding error <= N / 2**40 relative).
 _CPSAT_SCALE = float(2**40)
 #: rounds of improving moves after the ``fast`` greedy (each costs a few ``[B, N]`` passes).
 FAST_IMPROVE_ROUNDS = 2
+#: ``fast`` instances whose greedy gap exceeds this also get price-based assignments.
+FAST_REFINE_GAP = 5e-3
 
 
-class AssignmentTimeLimitWarning(RuntimeWarning):
+class AssignmentNotProvenWarning(RuntimeWarning):
+    """``method="exact"`` returned before the requested gap was proven (see ``status``)."""
+
+
+class AssignmentTimeLimitWarning(AssignmentNotProvenWarning):
     """The time limit stopped ``method="exact"`` before the requested gap was proven."""
 
 
@@ -105,7 +112,9 @@ class Assignment:
         wall_time_s: solver wall time in seconds (whole batch).
         method: the method used.
         status: ``"optimal"``, ``"gap"`` (certified within ``rel_gap``, not proven optimal),
-            ``"time_limit"`` (stopped by the limit before the gap was reached), ``"heuristic"``
+            ``"time_limit"`` (stopped by the limit before the gap was reached),
+            ``"incomplete"`` (every stage finished without reaching the gap: an instance too
+            large for the CP-SAT stage, see ``CPSAT_MAX_PAIRS``), ``"heuristic"``
             (``fast``: no search, gap as reported) or ``"fixed"`` (``equal``/``random``); for a
             batch, the worst status over its instances.
         served: ``[M]`` / ``[B, M]`` served weight of every train.
@@ -258,16 +267,20 @@ def lagrangian_bound(weights: Any, lam: Any) -> float:
     return float((w * (lam / s)).max(1).sum()) * (1.0 + BOUND_SLACK)
 
 
-def _lp_bound(w: np.ndarray, served_hint: np.ndarray | None, target: float, iters: int = 40) -> float:
+def _lp_bound(
+    w: np.ndarray, served_hint: np.ndarray | None, target: float, iters: int = 40
+) -> tuple[float, np.ndarray, np.ndarray | None]:
     """Best Lagrangian bound over multiplicative subgradient steps on ``lam`` (each iterate is a
-    valid bound; stops early once the bound drops to ``target``)."""
+    valid bound; stops early once the bound drops to ``target``); returns it, its ``lam`` and
+    the best-balanced price assignment ``n -> argmax_m lam_m w[n, m]`` met on the way."""
     n, m = w.shape
     h = w.max(0)
     if (h <= 0).any():
-        return 0.0  # some train gets nothing from any element: Z* = 0
-    best = math.inf
+        return 0.0, np.full(m, 1.0 / m), None  # a train no element serves: Z* = 0
+    best_z, best_t = -1.0, None
+    best, best_lam = math.inf, 1.0 / h
     if served_hint is not None and (served_hint > 0).all():
-        best = lagrangian_bound(w, 1.0 / served_hint)
+        best, best_lam = lagrangian_bound(w, 1.0 / served_hint), 1.0 / served_hint
     lam = 1.0 / h
     eta = 0.05
     ar = np.arange(n)
@@ -275,13 +288,63 @@ def _lp_bound(w: np.ndarray, served_hint: np.ndarray | None, target: float, iter
         lam = lam / lam.sum()
         sc = w * lam
         arg = sc.argmax(1)
-        best = min(best, float(sc[ar, arg].sum()) * (1.0 + BOUND_SLACK))
+        val = float(sc[ar, arg].sum()) * (1.0 + BOUND_SLACK)
+        if val < best:
+            best, best_lam = val, lam
         if best <= target:
             break
         served = np.bincount(arg, weights=w[ar, arg], minlength=m)
+        if served.min() > best_z:
+            best_z, best_t = float(served.min()), arg
         dev = served - served.mean()
         lam = lam * np.exp(-eta * dev / max(np.abs(dev).max(), 1e-300))
         eta *= 0.93
+    return best, best_lam / best_lam.sum(), best_t
+
+
+def _split_bound(w: np.ndarray, pref: np.ndarray, lam: np.ndarray, lo: float, hi: float) -> float:
+    """Counting + LP bound: split the trains into "strong" ones ``S`` (few elements each: their
+    integrality matters) and "weak" ones ``W`` (many elements: their conflicts matter).
+
+    If every train reaches ``T``, the trains of ``S`` use at least ``K(T) = sum_{m in S} c_m(T)``
+    elements, and with ``a_n = max_{j in W} lam_j w[n, j]`` (``sum_W lam = 1``) the weak trains
+    satisfy ``T <= sum_{j in W} lam_j S_j <= sum of the N - K(T) largest a_n``. When that fails,
+    ``T`` (and every larger value) is infeasible. For each split ``S`` = the ``k`` trains needing
+    the fewest elements (``k = 0 .. M-1``), bisect for the least infeasible ``T`` in
+    ``[lo, hi]``; return the smallest (``hi`` if none is below it).
+    """
+    n, m = w.shape
+    best = hi
+    need_hi = np.array([np.searchsorted(pref[j], hi, "left") for j in range(m)])
+    by_need = np.argsort(need_hi, kind="stable")
+    for k in range(m):
+        strong, weak = by_need[:k], by_need[k:]
+        lw = lam[weak]
+        if not lw.sum() > 0:
+            continue
+        a = (w[:, weak] * (lw / lw.sum())).max(1)
+        pa = np.zeros(n + 1)
+        np.cumsum(np.sort(a)[::-1], out=pa[1:])
+        pa *= 1.0 + BOUND_SLACK
+
+        def infeasible(t: float, strong=strong, pa=pa) -> bool:
+            kk = sum(int(np.searchsorted(pref[j], t, "left")) for j in strong)
+            return kk > n or pa[n - kk] < t
+
+        if not infeasible(best):
+            continue
+        lo_k, hi_k = lo, best
+        if infeasible(lo_k):
+            return lo_k  # cannot happen for lo = a feasible objective (kept for safety)
+        for _ in range(60):
+            mid = 0.5 * (lo_k + hi_k)
+            if infeasible(mid):
+                hi_k = mid
+            else:
+                lo_k = mid
+            if hi_k - lo_k <= 1e-13 * hi_k:
+                break
+        best = min(best, hi_k)
     return best
 
 
@@ -496,10 +559,28 @@ def _solve_exact_one(
         if s2.min() > lb:
             t, served, lb = t2, s2, float(s2.min())
     stage = "bounds"
+    if lb < ub * (1.0 - tol) and n <= 2000:  # a short local search first: it closes most IRS instances
+        t = _local_search(w, t, ub * (1.0 - tol), deadline, max_iter=20 * m)
+        served = _served(w, t)
+        lb = float(served.min())
+        stage = "local_search"
     if lb < ub * (1.0 - tol):
-        lpb = _lp_bound(w, served, lb / (1.0 - tol))
+        lpb, lam, t_price = _lp_bound(w, served, lb / (1.0 - tol))
         info["lp_bound"] = lpb
         ub = min(ub, lpb)
+        if lb < ub * (1.0 - tol):
+            ub = min(ub, _split_bound(w, pref, lam, lb, ub))
+            info["split_bound"] = ub
+        starts = [] if t_price is None else [t_price]
+        if lb < ub * (1.0 - tol) and n <= 2000:  # warm start from the batched heuristic
+            with torch.no_grad():
+                wt = torch.from_numpy(w).unsqueeze(-1)  # [N, M, 1]
+                tf, _, _ = _fast_batched(wt, 4 * m, start=_fast_price(wt)[0])
+            starts.append(tf[:, 0].numpy())
+        for ts in starts:
+            ss = _served(w, ts)
+            if ss.min() > lb:
+                t, served, lb = ts, ss, float(ss.min())
     if lb < ub * (1.0 - tol):
         t = _local_search(w, t, ub * (1.0 - tol), deadline)
         served = _served(w, t)
@@ -523,8 +604,10 @@ def _solve_exact_one(
         status = "optimal"
     elif lb >= ub * (1.0 - rel_gap):
         status = "gap"
+    elif time.perf_counter() >= deadline or info.get("cpsat_status") in ("FEASIBLE", "UNKNOWN"):
+        status = "time_limit"  # CP-SAT got all the remaining time
     else:
-        status = "time_limit"
+        status = "incomplete"  # every stage ran to its end (too large for CP-SAT)
     return t, lb, ub, status, info
 
 
@@ -561,25 +644,31 @@ def _fast_bound(wt: Tensor, served_min: Tensor) -> Tensor:
     return torch.maximum(bound, served_min)
 
 
-def _fast_batched(wt: Tensor, improve_rounds: int = 0) -> tuple[Tensor, Tensor, Tensor]:
+def _fast_batched(wt: Tensor, improve_rounds: int = 0, start: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
     """Greedy for ``wt = [N, M, B]``: elements in index order, each to the currently worst-off
-    train (vectorised over the batch), then ``improve_rounds`` rounds of improving moves (the
-    element whose transfer to the worst train raises it most while its donor stays above).
+    train (vectorised over the batch; or the assignment ``start [N, B]``), then
+    ``improve_rounds`` rounds of improving moves (the element whose transfer to the worst
+    train raises it most while its donor stays above).
 
     Returns ``train_of [N, B]``, objective ``[B]``, served ``[M, B]``.
     """
     n, m, b = wt.shape
     dev = wt.device
-    served = torch.zeros(m, b, dtype=wt.dtype, device=dev)
-    t = torch.empty(n, 1, b, dtype=torch.long, device=dev)
-    own = torch.empty(n, 1, b, dtype=wt.dtype, device=dev)
-    for e in range(n):
-        idx = served.min(0, keepdim=True).indices
-        sel = wt[e].gather(0, idx)
-        served.scatter_add_(0, idx, sel)
-        t[e] = idx
-        own[e] = sel
-    t, own = t.squeeze(1), own.squeeze(1)
+    if start is None:
+        served = torch.zeros(m, b, dtype=wt.dtype, device=dev)
+        t = torch.empty(n, 1, b, dtype=torch.long, device=dev)
+        own = torch.empty(n, 1, b, dtype=wt.dtype, device=dev)
+        for e in range(n):
+            idx = served.min(0, keepdim=True).indices
+            sel = wt[e].gather(0, idx)
+            served.scatter_add_(0, idx, sel)
+            t[e] = idx
+            own[e] = sel
+        t, own = t.squeeze(1), own.squeeze(1)
+    else:
+        t = start.clone()
+        own = wt.gather(1, t.unsqueeze(1)).squeeze(1)
+        served = torch.zeros(m, b, dtype=wt.dtype, device=dev).scatter_add_(0, t, own)
     ar = torch.arange(b, device=dev)
     for _ in range(improve_rounds):
         zmin, m0 = served.min(0)
@@ -599,6 +688,36 @@ def _fast_batched(wt: Tensor, improve_rounds: int = 0) -> tuple[Tensor, Tensor, 
         own[a, ar] = torch.where(ok, new_own, own[a, ar])
     zmin = served.amin(0)
     return t, zmin, served
+
+
+def _fast_price(wt: Tensor, iters: int = 30) -> tuple[Tensor, Tensor, Tensor]:
+    """Price-based assignments for ``wt = [N, M, B]``: ``n -> argmax_m lam_m w[n, m]`` with
+    multiplicative updates of ``lam`` towards balanced trains (the LP dual). Good where the
+    weights differ between elements (random weights, several UAVs); returns the best assignment
+    ``[N, B]``, its objective ``[B]`` and the best Lagrangian bound ``[B]`` seen (valid)."""
+    n, m, b = wt.shape
+    h = wt.amax(0).clamp_min(torch.finfo(wt.dtype).tiny)
+    lam = 1.0 / h
+    lam = lam / lam.sum(0)
+    best_z = torch.full((b,), -1.0, dtype=wt.dtype, device=wt.device)
+    best_t = torch.zeros(n, b, dtype=torch.long, device=wt.device)
+    bound = torch.full((b,), math.inf, dtype=wt.dtype, device=wt.device)
+    eta = 0.3
+    for _ in range(iters):
+        val, arg = (wt * lam.unsqueeze(0)).max(1)  # [N, B]
+        bound = torch.minimum(bound, val.sum(0))
+        own = wt.gather(1, arg.unsqueeze(1)).squeeze(1)
+        served = torch.zeros(m, b, dtype=wt.dtype, device=wt.device).scatter_add_(0, arg, own)
+        z = served.amin(0)
+        better = z > best_z
+        best_z = torch.where(better, z, best_z)
+        best_t = torch.where(better.unsqueeze(0), arg, best_t)
+        dev = served - served.mean(0)
+        lam = lam * torch.exp(-eta * dev / dev.abs().amax(0).clamp_min(torch.finfo(wt.dtype).tiny))
+        lam = lam / lam.sum(0)
+        eta *= 0.9
+    bound = bound * (1.0 + 4.0 * (n + m) * torch.finfo(wt.dtype).eps)
+    return best_t, best_z, bound
 
 
 # ----------------------------------------------------------------------------------------
@@ -624,7 +743,8 @@ def solve(
             :data:`DEFAULT_TIME_LIMIT_S`). The primal heuristic always finishes (it is
             polynomial); the search stops at the limit and returns the best assignment with
             ``optimal=False``, ``status="time_limit"`` and an
-            :class:`AssignmentTimeLimitWarning`.
+            :class:`AssignmentTimeLimitWarning`. Instances too large for CP-SAT may end
+            earlier, unproven: ``status="incomplete"``, :class:`AssignmentNotProvenWarning`.
         seed: ``random``: the generator seed; ``exact``: CP-SAT's random seed.
 
     Returns:
@@ -655,7 +775,7 @@ def solve(
     return _solve_exact(w, is_torch, batched, rel_gap, time_limit_s, seed, t0)
 
 
-_STATUS_RANK = {"optimal": 0, "gap": 1, "heuristic": 2, "fixed": 2, "time_limit": 3}
+_STATUS_RANK = {"optimal": 0, "gap": 1, "heuristic": 2, "fixed": 2, "incomplete": 3, "time_limit": 4}
 
 
 def _to_numpy64(w: Any) -> np.ndarray:
@@ -688,6 +808,15 @@ def _solve_exact(w, is_torch, batched, rel_gap, time_limit_s, seed, t0) -> Assig
             AssignmentTimeLimitWarning,
             stacklevel=3,
         )
+    elif "incomplete" in statuses:
+        k = statuses.count("incomplete")
+        warnings.warn(
+            f"assignment.solve(method='exact'): rel_gap={rel_gap:g} not proven on {k} of {bsz} "
+            "instance(s) (too large for the CP-SAT stage); returning the best assignment found "
+            "with optimal=False and its bound (see .gap)",
+            AssignmentNotProvenWarning,
+            stacklevel=3,
+        )
     wall = time.perf_counter() - t0
     info = infos[0] if not batched else {"instances": infos}
     return _pack(ts, obj, bnd, opt, served, wall, "exact", status, info, w, is_torch, batched)
@@ -698,9 +827,22 @@ def _solve_fast(w, is_torch, batched, t0) -> Assignment:
     wb = wt if batched else wt.unsqueeze(0)
     with torch.no_grad():
         bsz, n, m = wb.shape
-        wt = wb.reshape(bsz, n * m).T.contiguous().view(n, m, bsz)  # [N, M, B]: batch innermost
-        t, zmin, served = _fast_batched(wt, FAST_IMPROVE_ROUNDS)
-        bound = _fast_bound(wt, zmin)
+        wnmb = wb.reshape(bsz, n * m).T.contiguous().view(n, m, bsz)  # [N, M, B]: batch innermost
+        t, zmin, served = _fast_batched(wnmb, FAST_IMPROVE_ROUNDS)
+        bound = _fast_bound(wnmb, zmin)
+        # instances the greedy leaves far from their bound (weights that differ between
+        # elements): price-based assignments, then the same improving moves
+        hard = torch.nonzero(zmin < bound * (1.0 - FAST_REFINE_GAP)).squeeze(1)
+        if hard.numel():
+            sub = wnmb.index_select(2, hard)
+            tp, zp, bp = _fast_price(sub)
+            tp, zp, sp = _fast_batched(sub, 4 * m, start=tp)
+            better = zp > zmin[hard]
+            keep = hard[better]
+            t[:, keep] = tp[:, better]
+            zmin[keep] = zp[better]
+            served[:, keep] = sp[:, better]
+            bound[hard] = torch.maximum(torch.minimum(bound[hard], bp), zmin[hard])
         t, served = t.T, served.T
     opt = zmin >= bound * (1.0 - OPT_RTOL)
     wall = time.perf_counter() - t0

@@ -273,3 +273,12 @@ def test_phases_and_rates_wrappers():
     assert torch.allclose(torch.remainder(ph / step + 1e-9, 1.0), torch.zeros_like(ph), atol=1e-6)
     ph_c = A.phases(BS, uav, trains, rc.train_of, p)
     assert not torch.allclose(ph_c, ph)
+
+
+def test_incomplete_status_when_search_stages_are_exhausted(monkeypatch):
+    monkeypatch.setattr(A, "CPSAT_MAX_PAIRS", 0)  # as for an instance too large for CP-SAT
+    w = np.random.default_rng(11).random((30, 3))
+    with pytest.warns(A.AssignmentNotProvenWarning):
+        r = A.solve(w, time_limit_s=5.0)
+    assert r.status == "incomplete" and not r.optimal
+    assert r.bound > r.objective and r.wall_time_s < 5.0
