@@ -31,11 +31,11 @@ optim:
   alpha_init: 1.0         # initial entropy temperature (tuned automatically, target entropy -3 per UAV)
   reward_scale: 0.1       # env rewards x this before the loss (SAC reward scale: per-slot rewards O(1))
   batch_size: 256         # transitions per gradient step
-  updates_per_frame: 0.1   # gradient steps per collected env-step (UTD); 256 per batch of 2560
+  updates_per_frame: 0.1   # gradient steps per collected env-step (UTD): 256 per batch of 2560
   max_grad_norm: 10.0     # gradient-norm clipping (0 = off)
 
 collector:
-  total_frames: 300000    # env-steps in the whole run
+  total_frames: 200000    # env-steps in the whole run (~20k SAC updates)
   frames_per_batch: null  # null = num_envs * horizon (one episode per env per batch)
   init_random_frames: 10240  # uniformly random actions first (4 batches)
 

@@ -72,7 +72,7 @@ class OptimConfig:
 class CollectorConfig:
     """Data collection (``torchrl.collectors.Collector``)."""
 
-    total_frames: int = 300_000  #: env-steps to collect in the whole run
+    total_frames: int = 200_000  #: env-steps to collect in the whole run
     frames_per_batch: int | None = None  #: None = num_envs * horizon (one episode per env)
     init_random_frames: int = 10_240  #: uniformly random actions first
 
