@@ -137,10 +137,11 @@ class IRSUAVBatchedEnv(EnvBase):
         f32 = torch.float32
         rates = sim.rates.to(f32)
         min_rate = sim.min_rate.to(f32)
+        # per-agent copies are materialised (not stride-0 views) so consumers may write in place
         info = TensorDict(
             {
-                "rates": rates.unsqueeze(1).expand(b, u, rates.shape[-1]),
-                "min_rate": min_rate.unsqueeze(1).expand(b, u),
+                "rates": rates.unsqueeze(1).expand(b, u, rates.shape[-1]).contiguous(),
+                "min_rate": min_rate.unsqueeze(1).expand(b, u).contiguous(),
                 "elements_per_train": sim.elements_per_train().to(f32),
             },
             batch_size=(b, u),
@@ -163,12 +164,12 @@ class IRSUAVBatchedEnv(EnvBase):
         group = {
             "observation": o["obs"],
             "info": o["info"],
-            "done": done.view(b, 1, 1).expand(b, u, 1),
-            "terminated": terminated.view(b, 1, 1).expand(b, u, 1),
-            "truncated": truncated.view(b, 1, 1).expand(b, u, 1),
+            "done": done.view(b, 1, 1).expand(b, u, 1).contiguous(),
+            "terminated": terminated.view(b, 1, 1).expand(b, u, 1).contiguous(),
+            "truncated": truncated.view(b, 1, 1).expand(b, u, 1).contiguous(),
         }
         if reward is not None:
-            group["reward"] = reward.to(torch.float32).view(b, 1, 1).expand(b, u, 1)
+            group["reward"] = reward.to(torch.float32).view(b, 1, 1).expand(b, u, 1).contiguous()
         return TensorDict(
             {
                 GROUP: TensorDict(group, batch_size=(b, u), device=self.device),
