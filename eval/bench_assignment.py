@@ -19,7 +19,7 @@ Outputs: ``docs/figures/assignment_bench.csv`` (one row per instance and method)
 and a markdown summary on stdout (pasted into docs/results_assignment.md).
 
     python eval/bench_assignment.py --quick     # about a minute (GEKKO at N = 16 only)
-    python eval/bench_assignment.py             # full (~15 min on 2 cores)
+    python eval/bench_assignment.py             # full (~15-20 min on 2 cores)
 """
 
 from __future__ import annotations
@@ -157,12 +157,12 @@ def run_instances(args, rows: list[dict]) -> None:
             for n in NS:
                 if m > n or (quick and n == 1600):
                     continue
-                if kind == "random" and n > (1600 if not quick else 100):
+                if kind == "random" and n > (400 if not quick else 100):
                     continue
                 if kind == "paper":
-                    k_inst = 2 if quick else (12 if n <= 400 else 4)
+                    k_inst = 2 if quick else (12 if n <= 400 else 6)
                 else:
-                    k_inst = 1 if quick else 3
+                    k_inst = 1 if quick else 2
                 for seed in range(k_inst):
                     w = paper_weights(n, m, seed) if kind == "paper" else random_weights(n, m, seed)
                     bench_one(args, rows, kind, n, m, seed, w)
@@ -171,7 +171,7 @@ def run_instances(args, rows: list[dict]) -> None:
 
 def bench_one(args, rows, kind, n, m, seed, w) -> None:
     quick = args.quick
-    tl_exact = (0.5 if kind == "random" else 2.0) if quick else 10.0
+    tl_exact = (0.5 if kind == "random" else 2.0) if quick else (5.0 if kind == "random" else 10.0)
     res = {}
     rep = 5 if n <= 400 else 1
     with warnings.catch_warnings():
@@ -181,8 +181,8 @@ def bench_one(args, rows, kind, n, m, seed, w) -> None:
             res[name] = (r.train_of, r.objective, r.bound, r.optimal, r.status, dt)
         r, dt = timed(lambda: A.solve(w, "fast"), rep)
         res["fast"] = (r.train_of, r.objective, r.bound, r.optimal, r.status, dt)
-    if n * m <= (1600 if quick else 25600):
-        t, ub, dt = cpsat_plain(w, 1.0 if quick else 10.0)
+    if n * m <= (1600 if quick else 25600) and seed < 4:
+        t, ub, dt = cpsat_plain(w, 1.0 if quick else 5.0)
         obj = float(A.objective_of(w, t)) if t is not None else math.nan
         proven = t is not None and obj >= ub * (1 - 1e-6)
         res["cpsat_plain"] = (t, obj, ub, proven, "optimal" if proven else "limit", dt)

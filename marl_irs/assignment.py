@@ -471,7 +471,7 @@ def _local_search(
 # CP-SAT on the element model (identical rows merged)
 # ----------------------------------------------------------------------------------------
 def _cpsat(
-    w: np.ndarray, hint: np.ndarray, lb: float, ub: float, rel_gap: float, time_s: float, seed: int | None
+    w: np.ndarray, hint: np.ndarray, lb: float, ub: float, rel_gap: float, deadline: float, seed: int | None
 ) -> tuple[np.ndarray | None, float, str]:
     """Maximise the min over trains on ceil-scaled weights; return (assignment, float bound, status).
 
@@ -479,9 +479,11 @@ def _cpsat(
     ``Z <= Z* <= ub``) and scaled by ``s = 2^40 / lb``; ``W = floor(s w) + 1 >= s w``, so for
     every assignment ``Z_int >= s Z`` and CP-SAT's proven bound ``B`` gives ``Z* <= B / s``.
     """
-    from ortools.sat.python import cp_model
+    from ortools.sat.python import cp_model  # first import ~1 s, counted against the deadline
 
     n, m = w.shape
+    if deadline - time.perf_counter() < 2e-3:
+        return None, math.inf, "SKIPPED"
     wc = np.minimum(w, ub)
     rows, inv, cnt = np.unique(wc, axis=0, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
@@ -512,7 +514,7 @@ def _cpsat(
     model.maximize(z)
     solver = cp_model.CpSolver()
     prm = solver.parameters
-    prm.max_time_in_seconds = max(time_s, 1e-3)
+    prm.max_time_in_seconds = max(deadline - time.perf_counter(), 1e-3)
     prm.num_workers = 2 if c * m > 64 else 1
     prm.relative_gap_limit = max(rel_gap, 0.0)
     if seed is not None:
@@ -589,8 +591,7 @@ def _solve_exact_one(
     if lb < ub * (1.0 - tol) and time.perf_counter() < deadline:
         n_rows = np.unique(np.minimum(w, ub), axis=0).shape[0]
         if n_rows * m <= CPSAT_MAX_PAIRS and lb > 0:
-            remaining = deadline - time.perf_counter()
-            tc, bc, st = _cpsat(w, t, lb, ub, rel_gap, remaining, seed)
+            tc, bc, st = _cpsat(w, t, lb, ub, rel_gap, deadline, seed)
             info["cpsat_status"] = st
             stage = "cpsat"
             if tc is not None:
@@ -604,7 +605,7 @@ def _solve_exact_one(
         status = "optimal"
     elif lb >= ub * (1.0 - rel_gap):
         status = "gap"
-    elif time.perf_counter() >= deadline or info.get("cpsat_status") in ("FEASIBLE", "UNKNOWN"):
+    elif time.perf_counter() >= deadline or info.get("cpsat_status") in ("FEASIBLE", "UNKNOWN", "SKIPPED"):
         status = "time_limit"  # CP-SAT got all the remaining time
     else:
         status = "incomplete"  # every stage ran to its end (too large for CP-SAT)
@@ -703,8 +704,14 @@ def _fast_price(wt: Tensor, iters: int = 30) -> tuple[Tensor, Tensor, Tensor]:
     best_t = torch.zeros(n, b, dtype=torch.long, device=wt.device)
     bound = torch.full((b,), math.inf, dtype=wt.dtype, device=wt.device)
     eta = 0.3
+    rev = torch.arange(m, 0, -1, device=wt.device, dtype=wt.dtype).view(1, m, 1)
     for _ in range(iters):
-        val, arg = (wt * lam.unsqueeze(0)).max(1)  # [N, B]
+        sc = wt * lam.unsqueeze(0)
+        # argmax over the short train dim via amax (torch's max-with-indices over a middle
+        # dim is slow on CPU): the first index attaining the max
+        val = sc.amax(1, keepdim=True)
+        arg = (m - ((sc >= val) * rev).amax(1)).long()
+        val = val.squeeze(1)
         bound = torch.minimum(bound, val.sum(0))
         own = wt.gather(1, arg.unsqueeze(1)).squeeze(1)
         served = torch.zeros(m, b, dtype=wt.dtype, device=wt.device).scatter_add_(0, arg, own)
