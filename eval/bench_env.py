@@ -5,6 +5,8 @@ batched step into channel, assignment and the rest.
     python eval/bench_env.py                 # full matrix (several minutes)
     python eval/bench_env.py --quick         # B <= 256, fewer cases
     python eval/bench_env.py --threads 1     # torch intra-op threads (default: torch's)
+    python eval/bench_env.py --controllers   # only: the controllers on the paper scenario
+    python eval/bench_env.py --frame docs/figures/paper_scenario.png   # only: render a frame
 
 Prints a markdown table (and ``--json PATH`` writes the raw numbers). Random actions in
 ``[-1, 1]^3``, the paper layout (``layout="paper"``, 40-slot episodes, auto-reset), default
@@ -114,15 +116,64 @@ def breakdown(b: int, n_uav: int, method: str, far_field: bool, min_s: float) ->
             "channel_ms": ch * 1e3, "assignment_ms": asg * 1e3, "rest_ms": (total - ch - asg) * 1e3}
 
 
+def controllers_table() -> None:
+    """Σ_k R̄(k), return and wall time of every controller on the paper scenario."""
+    from marl_irs.config import EnvConfig
+    from marl_irs.controllers import (
+        FixedAltitudeController,
+        GreedyController,
+        OracleController,
+        StaticController,
+        rollout,
+    )
+
+    sim = Simulator(EnvConfig(), 1)
+    ctrls = [("static SU", StaticController()), ("greedy", GreedyController())]
+    ctrls += [(f"fixed altitude {h} m", FixedAltitudeController(float(h))) for h in (100, 200, 300)]
+    ctrls += [("oracle (3-D DP)", OracleController())]
+    print(f"# controllers, paper scenario, reward scale {sim.reward_scale_bps:.4f} bit/s, "
+          f"{datetime.datetime.now().isoformat(timespec='seconds')}, load {os.getloadavg()}")
+    print("| controller | sum_k R̄(k) (bit/s) | return | wall (s) |\n|---|---:|---:|---:|")
+    for name, c in ctrls:
+        t0 = time.perf_counter()
+        r = rollout(sim, c)
+        print(f"| {name} | {float(r.objective[0]):.2f} | {float(r.episode_return[0]):.1f} | {time.perf_counter() - t0:.1f} |")
+
+
+def render_paper_frame(path: str, slots: int = 16) -> None:
+    """A frame of the paper scenario after ``slots`` oracle steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from marl_irs.controllers import OracleController
+
+    env = IRSUAVParallelEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    ctrl = OracleController()
+    for _ in range(slots):
+        env.step({"uav_0": ctrl(env)[0, 0].numpy()})
+    plt.imsave(path, env.render())
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="B <= 256 and fewer cases")
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     ap.add_argument("--min-s", type=float, default=2.0, help="minimum timed seconds per case")
     ap.add_argument("--json", default=None, help="write the raw numbers here")
+    ap.add_argument("--controllers", action="store_true", help="only the controller table (paper scenario)")
+    ap.add_argument("--frame", default=None, help="only render a frame of the paper scenario to this PNG")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.controllers:
+        controllers_table()
+        return
+    if args.frame:
+        render_paper_frame(args.frame)
+        return
     sizes = (1, 256) if args.quick else (1, 256, 4096)
     rows = []
     for u in (1, 4):
