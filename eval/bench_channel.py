@@ -186,6 +186,14 @@ def report(rows: list[dict], notes: list[str], args, load0: tuple[float, float, 
                     f"baseline; far-field is {e['ms'] / f['ms']:.1f}x the exact path; exact at "
                     f"{e['cpu_rate'] / 1e6:.0f} M weights per CPU-second."
                 )
+    lines += [
+        "",
+        "Reading the table: on a shared 2-core machine torch's default of 2 threads is far slower than 1 "
+        "whenever other jobs run: the element-wise `exp`/`log` kernels go multi-threaded even on tiny "
+        "tensors and then wait for the second, busy core (a 400-element `torch.log` measured ~10 ms with "
+        "2 threads against ~3 us with 1 at load ~5). Use `torch.set_num_threads(1)` (or `threads=1`) here. "
+        "Wall-clock rows scale with the share of a core the scheduler grants; compare rows of one run.",
+    ]
     return "\n".join(lines) + "\n"
 
 
