@@ -48,6 +48,8 @@ eval:
   random_scenarios: 4     # held-out random-layout scenarios besides the paper scenario
   scenario_seed: 2024     # seed of the held-out scenarios (disjoint from training seeds)
   assignment: exact       # assignment used in evaluation: exact (CP-SAT) | fast | equal | random
+  rel_gap: 1.0e-3         # exact: certified relative optimality gap accepted in evaluation
+  time_limit_s: 1.0       # exact: wall-clock limit per slot instance (best assignment found is used)
   oracle: true            # DP oracle on the paper scenario (1 UAV) for the optimality gap
   figure: true            # trajectory figure at each evaluation (PNG + wandb/tensorboard image)
 

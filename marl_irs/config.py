@@ -181,6 +181,9 @@ class EnvConfig:
         phase_bits: phase quantisation of the coherent model (``None`` = continuous).
         assignment: element-to-train assignment per slot: ``exact`` | ``fast`` | ``equal`` | ``random``.
         assignment_rel_gap: relative optimality gap accepted by the ``exact`` solver.
+        assignment_time_limit_s: wall-clock limit per instance of the ``exact`` solver (``None``
+            = :data:`marl_irs.assignment.DEFAULT_TIME_LIMIT_S`); when reached, the best
+            assignment found is used (a warning says so).
         reward: ``"minrate"`` (R̄(k) normalised, band and separation penalties; default) or
             ``"paper"`` (eq. 15).
         r0_bps: minimum rate ``R0`` of C2 (paper reward ends the episode below it).
@@ -204,6 +207,7 @@ class EnvConfig:
     phase_bits: int | None = None
     assignment: str = "fast"
     assignment_rel_gap: float = 1e-4
+    assignment_time_limit_s: float | None = None
     reward: str = "minrate"
     r0_bps: float = 0.0
     reward_scale_bps: float | None = None
@@ -246,6 +250,8 @@ class EnvConfig:
             check_number(f"{prefix}.phase_bits", self.phase_bits, lo=1, hi=16, integer=True)
         check_choice(f"{prefix}.assignment", self.assignment, ASSIGNMENT_METHODS)
         check_number(f"{prefix}.assignment_rel_gap", self.assignment_rel_gap, lo=0.0, hi=1.0)
+        if self.assignment_time_limit_s is not None:
+            check_number(f"{prefix}.assignment_time_limit_s", self.assignment_time_limit_s, lo=0.0, hi=1e6, lo_open=True)
         check_choice(f"{prefix}.reward", self.reward, REWARDS)
         check_number(f"{prefix}.r0_bps", self.r0_bps, lo=0.0, hi=1e15)
         if self.reward_scale_bps is not None:

@@ -133,7 +133,9 @@ def slot_rates(
     """
     method = method or cfg.assignment
     w = channel_weights(cfg, bs, uavs, trains)
-    train_of, served = assign(w, method, rel_gap=cfg.assignment_rel_gap, seed=seed, return_served=True)
+    train_of, served = assign(
+        w, method, rel_gap=cfg.assignment_rel_gap, seed=seed, time_limit_s=cfg.assignment_time_limit_s, return_served=True
+    )
     if cfg.rate_model == "coherent" and cfg.phase_bits is not None:
         rates = train_rates(bs, uavs, trains, train_of, cfg.channel, "coherent", cfg.phase_bits)
     elif cfg.rate_model == "coherent":

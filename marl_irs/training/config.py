@@ -102,6 +102,8 @@ class EvalConfig:
     random_scenarios: int = 4  #: held-out random-layout scenarios besides the paper one
     scenario_seed: int = 2024  #: seed of the held-out scenarios (never used for training)
     assignment: str = "exact"  #: assignment method during evaluation
+    rel_gap: float = 1e-3  #: exact solver: certified relative gap accepted during evaluation
+    time_limit_s: float = 1.0  #: exact solver: limit per instance during evaluation (best found is used)
     oracle: bool = True  #: compute the DP oracle on the paper scenario (1 UAV) for the gap
     figure: bool = True  #: trajectory figure at each evaluation
 
@@ -110,6 +112,8 @@ class EvalConfig:
         check_number(f"{p}.random_scenarios", self.random_scenarios, lo=0, hi=10_000, integer=True)
         check_number(f"{p}.scenario_seed", self.scenario_seed, lo=0, hi=2**62, integer=True)
         check_choice(f"{p}.assignment", self.assignment, ("exact", "fast", "equal", "random"))
+        check_number(f"{p}.rel_gap", self.rel_gap, lo=0.0, hi=1.0)
+        check_number(f"{p}.time_limit_s", self.time_limit_s, lo=0.0, hi=1e6, lo_open=True)
 
 
 @dataclass(frozen=True)

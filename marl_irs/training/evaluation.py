@@ -29,7 +29,7 @@ from marl_irs.controllers import (
     rollout,
 )
 from marl_irs.sim import Simulator
-from marl_irs.training.config import TrainConfig
+from marl_irs.training.config import EvalConfig, TrainConfig
 
 log = logging.getLogger(__name__)
 
@@ -64,9 +64,12 @@ class RandomController(Controller):
         return a.to(device=sim.device, dtype=sim.dtype)
 
 
-def eval_config(cfg: EnvConfig, assignment: str, layout: str) -> EnvConfig:
-    """The evaluation variant of a training env config (full horizons, given assignment)."""
-    return cfg.replace(assignment=assignment, layout=layout, reward="minrate")
+def eval_config(cfg: EnvConfig, ev: EvalConfig, layout: str) -> EnvConfig:
+    """The evaluation variant of a training env config (full horizons, the eval assignment)."""
+    return cfg.replace(
+        assignment=ev.assignment, assignment_rel_gap=ev.rel_gap, assignment_time_limit_s=ev.time_limit_s,
+        layout=layout, reward="minrate",
+    )
 
 
 class Evaluator:
@@ -79,9 +82,9 @@ class Evaluator:
     def __init__(self, cfg: TrainConfig) -> None:
         self.cfg = cfg
         ev = cfg.eval
-        self.sims = {"paper": Simulator(eval_config(cfg.env, ev.assignment, "paper"), 1, seed=ev.scenario_seed)}
+        self.sims = {"paper": Simulator(eval_config(cfg.env, ev, "paper"), 1, seed=ev.scenario_seed)}
         if ev.random_scenarios > 0:
-            rcfg = eval_config(cfg.env, ev.assignment, "random")
+            rcfg = eval_config(cfg.env, ev, "random")
             self.sims["random"] = Simulator(rcfg, ev.random_scenarios, seed=ev.scenario_seed)
         self.baselines = {
             "static": self.run_controller(StaticController()),
