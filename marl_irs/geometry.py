@@ -62,7 +62,7 @@ def arc_track(
 ) -> Tensor:
     """A circular-arc track (``[n_vertices, 3]`` polyline, z = 0) from ``start_rad`` to ``end_rad``.
 
-    With 65 vertices a 90° arc of radius 1 km deviates from the true circle by < 0.8 m.
+    With 65 vertices a 90° arc of radius 1 km deviates from the true circle by < 0.08 m.
     """
     t = torch.linspace(start_rad, end_rad, n_vertices, dtype=torch.float64)
     x = center_xy[0] + radius_m * torch.cos(t)

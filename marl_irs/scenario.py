@@ -65,9 +65,10 @@ def default_schedule(cfg: EnvConfig) -> tuple[list[int], list[float], list[int]]
     """Train tracks, start arc lengths and directions of the paper layout.
 
     Unless configured: trains alternate between tracks 0 and 1 (all on track 0 if there is one
-    track); on even tracks they run forwards from 1,200 m before the BS's x, on odd tracks
-    backwards from 1,750 m after it, consecutive trains of one track 400 m apart, so the two
-    groups meet near the BS's x at slot ~15 and spread apart afterwards.
+    track); on even tracks they run forwards from 1,750 m before the BS's x, on odd tracks
+    backwards from 1,750 m after it, consecutive trains of one track 400 m apart (the later
+    ones closer to the BS), so with 4 trains the two pairs meet at the BS's x at slot 15.5 and
+    spread apart to +-2.25 km by the end of a 40-slot episode.
     """
     n_tracks = len(cfg.tracks)
     polys = [track_polyline(t) for t in cfg.tracks]
@@ -93,7 +94,13 @@ def _arc_length_at_x(poly: Tensor, x: float) -> float:
     cl = cumulative_length(poly)
     s = torch.linspace(float(cl[0]), float(cl[-1]), 20001, dtype=torch.float64)
     pos, _ = point_on_track(poly.expand(s.shape[0], *poly.shape), cl.expand(s.shape[0], -1), s)
-    return float(s[(pos[:, 0] - x).abs().argmin()])
+    best = s[(pos[:, 0] - x).abs().argmin()].reshape(1)
+    for _ in range(3):  # Newton steps along the track: exact on straight segments
+        p, tan = point_on_track(poly.unsqueeze(0), cl.unsqueeze(0), best)
+        if abs(float(tan[0, 0])) < 1e-9:
+            break
+        best = best + (x - p[0, 0]) / tan[0, 0]
+    return float(best[0])
 
 
 def default_uav_start(cfg: EnvConfig, bs_m: Tensor, first_track: Tensor) -> Tensor:
