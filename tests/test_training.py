@@ -85,7 +85,8 @@ def test_same_seed_gives_identical_results(batched_run: Path, tmp_path: Path) ->
     assert_same_params(final_state(batched_run)["loss"], final_state(again)["loss"])
     s1 = json.loads((batched_run / "summary.json").read_text())
     s2 = json.loads((again / "summary.json").read_text())
-    assert s1["eval"] == s2["eval"]
+    timing = {"eval/wall_s"}
+    assert {k: v for k, v in s1["eval"].items() if k not in timing} == {k: v for k, v in s2["eval"].items() if k not in timing}
     other = tmp_path / "other"
     run_train(other, "logger=none", "seed=4")
     a, b = final_state(batched_run)["loss"], final_state(other)["loss"]
