@@ -108,19 +108,24 @@ def cpsat_plain(w: np.ndarray, time_limit_s: float) -> tuple[np.ndarray | None, 
 
 
 def gekko_apopt(w: np.ndarray, max_time_s: float) -> tuple[np.ndarray | None, float]:
-    """The paper's formulation in GEKKO with APOPT (local, remote=False), weights / max."""
+    """The paper's formulation in GEKKO with APOPT (local MINLP, ``remote=False``).
+
+    Weights are divided by the equal-weights LP value ``N / sum_m 1/mean_n w`` so that Z is of
+    order 1 (with ``w / max w`` APOPT stops at Z = 0). Returns (assignment, wall time); the
+    caller evaluates the assignment's true objective.
+    """
     try:
         from gekko import GEKKO
     except ImportError:
         return None, math.nan
     n, m = w.shape
-    wn = w / w.max()
+    wn = w / (n / (1.0 / np.maximum(w.mean(0), 1e-300)).sum())
     t0 = time.perf_counter()
     g = GEKKO(remote=False)
     g.options.SOLVER = 1  # APOPT
     g.options.MAX_TIME = max_time_s
     g.solver_options = ["minlp_maximum_iterations 10000", "minlp_gap_tol 1e-6"]
-    x = [[g.Var(value=1 if j == 0 else 0, lb=0, ub=1, integer=True) for j in range(m)] for _ in range(n)]
+    x = [[g.Var(value=0, lb=0, ub=1, integer=True) for j in range(m)] for _ in range(n)]
     z = g.Var(value=0.0, lb=0.0)
     for row in x:
         g.Equation(sum(row) == 1)
@@ -288,7 +293,13 @@ def plot(path: Path, rows: list[dict]) -> None:
         ax.set_title(f"M = {m} trains")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("median solve time [s]")
-    axes[1].legend(fontsize=7, ncol=2)
+    handles, labels = {}, []
+    for ax in axes:
+        for hd, lb in zip(*ax.get_legend_handles_labels()):
+            if lb not in handles:
+                handles[lb] = hd
+                labels.append(lb)
+    axes[1].legend([handles[lb] for lb in labels], labels, fontsize=7, ncol=2)
     fig.suptitle("eq. 9 assignment: solve time vs N (fig. 7(b) and beyond; 2-core CPU)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -26,7 +26,7 @@ One entry point, :func:`solve`, with four methods:
 
     ``optimal=True`` means ``objective >= bound * (1 - OPT_RTOL)`` with ``OPT_RTOL = 1e-9``:
     proven optimal for the float weights given, to a relative 1e-9. Every float bound is
-    inflated by ``BOUND_SLACK`` (relative 1e-12) to cover floating-point rounding of its sums.
+    inflated by ``BOUND_SLACK`` (relative 1e-11) to cover floating-point rounding of its sums.
 
 ``"fast"``
     Batched torch heuristic (``[B, N, M]`` in, tensors on the same device out) for training
@@ -76,17 +76,20 @@ __all__ = [
 
 #: ``optimal=True`` iff ``objective >= bound * (1 - OPT_RTOL)``.
 OPT_RTOL = 1e-9
-#: relative inflation of every float-computed bound (covers rounding of sums of <= 1e6 terms).
-BOUND_SLACK = 1e-12
+#: relative inflation of every float-computed bound (covers the worst-case rounding of sums of
+#: up to ~1e5 float64 terms).
+BOUND_SLACK = 1e-11
 #: time limit of ``method="exact"`` when ``time_limit_s`` is None (seconds, per instance).
 DEFAULT_TIME_LIMIT_S = 10.0
 METHODS: tuple[str, ...] = ("exact", "fast", "equal", "random")
 #: CP-SAT is used on at most this many element-train pairs (after merging identical rows).
-CPSAT_MAX_PAIRS = 8_000
+CPSAT_MAX_PAIRS = 2_000
 #: CP-SAT integer scale: objective values around 2**40 (rounding error <= N / 2**40 relative).
 _CPSAT_SCALE = float(2**40)
 #: rounds of improving moves after the ``fast`` greedy (each costs a few ``[B, N]`` passes).
-FAST_IMPROVE_ROUNDS = 2
+FAST_IMPROVE_ROUNDS = 0
+#: ``fast`` works on chunks of this many instances (cache-sized working set).
+FAST_CHUNK = 8192
 #: ``fast`` instances whose greedy gap exceeds this also get price-based assignments.
 FAST_REFINE_GAP = 5e-3
 
@@ -657,15 +660,25 @@ def _fast_batched(wt: Tensor, improve_rounds: int = 0, start: Tensor | None = No
     dev = wt.device
     if start is None:
         served = torch.zeros(m, b, dtype=wt.dtype, device=dev)
-        t = torch.empty(n, 1, b, dtype=torch.long, device=dev)
-        own = torch.empty(n, 1, b, dtype=wt.dtype, device=dev)
+        # argmin over the short train dim through integer keys: served >= 0, so its bit
+        # pattern orders like the value; the train index replaces the lowest bits (a tie-break
+        # within a few ulps, the served sums themselves stay exact)
+        ibits = torch.int32 if wt.dtype == torch.float32 else torch.int64
+        nbits = max(1, (m - 1).bit_length())
+        low = (1 << nbits) - 1
+        jcol = torch.arange(m, device=dev, dtype=ibits).view(m, 1)
+        use_keys = wt.dtype in (torch.float32, torch.float64)
+        idxs = []
         for e in range(n):
-            idx = served.min(0, keepdim=True).indices
-            sel = wt[e].gather(0, idx)
-            served.scatter_add_(0, idx, sel)
-            t[e] = idx
-            own[e] = sel
-        t, own = t.squeeze(1), own.squeeze(1)
+            if use_keys:
+                key = (served.view(ibits) & ~low) | jcol
+                idx = (key.amin(0, keepdim=True) & low).long()
+            else:
+                idx = served.min(0, keepdim=True).indices
+            served.scatter_add_(0, idx, wt[e].gather(0, idx))
+            idxs.append(idx)
+        t = torch.cat(idxs, 0)  # [N, B]
+        own = wt.gather(1, t.unsqueeze(1)).squeeze(1)
     else:
         t = start.clone()
         own = wt.gather(1, t.unsqueeze(1)).squeeze(1)
@@ -829,28 +842,37 @@ def _solve_exact(w, is_torch, batched, rel_gap, time_limit_s, seed, t0) -> Assig
     return _pack(ts, obj, bnd, opt, served, wall, "exact", status, info, w, is_torch, batched)
 
 
+def _fast_chunk(wb: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """``fast`` on one chunk ``[B, N, M]``: train_of ``[B, N]``, objective, bound, served."""
+    bsz, n, m = wb.shape
+    wnmb = wb.reshape(bsz, n * m).T.contiguous().view(n, m, bsz)  # [N, M, B]: batch innermost
+    t, zmin, served = _fast_batched(wnmb, FAST_IMPROVE_ROUNDS)
+    bound = _fast_bound(wnmb, zmin)
+    # instances the greedy leaves far from their bound (weights that differ between elements):
+    # price-based assignments, then improving moves
+    hard = torch.nonzero(zmin < bound * (1.0 - FAST_REFINE_GAP)).squeeze(1)
+    if hard.numel():
+        sub = wnmb.index_select(2, hard)
+        tp, zp, bp = _fast_price(sub)
+        tp, zp, sp = _fast_batched(sub, 4 * m, start=tp)
+        better = zp > zmin[hard]
+        keep = hard[better]
+        t[:, keep] = tp[:, better]
+        zmin[keep] = zp[better]
+        served[:, keep] = sp[:, better]
+        bound[hard] = torch.maximum(torch.minimum(bound[hard], bp), zmin[hard])
+    return t.T, zmin, bound, served.T
+
+
 def _solve_fast(w, is_torch, batched, t0) -> Assignment:
     wt = w if is_torch else torch.from_numpy(np.asarray(w, dtype=np.float64))
     wb = wt if batched else wt.unsqueeze(0)
     with torch.no_grad():
-        bsz, n, m = wb.shape
-        wnmb = wb.reshape(bsz, n * m).T.contiguous().view(n, m, bsz)  # [N, M, B]: batch innermost
-        t, zmin, served = _fast_batched(wnmb, FAST_IMPROVE_ROUNDS)
-        bound = _fast_bound(wnmb, zmin)
-        # instances the greedy leaves far from their bound (weights that differ between
-        # elements): price-based assignments, then the same improving moves
-        hard = torch.nonzero(zmin < bound * (1.0 - FAST_REFINE_GAP)).squeeze(1)
-        if hard.numel():
-            sub = wnmb.index_select(2, hard)
-            tp, zp, bp = _fast_price(sub)
-            tp, zp, sp = _fast_batched(sub, 4 * m, start=tp)
-            better = zp > zmin[hard]
-            keep = hard[better]
-            t[:, keep] = tp[:, better]
-            zmin[keep] = zp[better]
-            served[:, keep] = sp[:, better]
-            bound[hard] = torch.maximum(torch.minimum(bound[hard], bp), zmin[hard])
-        t, served = t.T, served.T
+        parts = [_fast_chunk(wb[i : i + FAST_CHUNK]) for i in range(0, wb.shape[0], FAST_CHUNK)]
+        if len(parts) == 1:
+            t, zmin, bound, served = parts[0]
+        else:
+            t, zmin, bound, served = (torch.cat(x) for x in zip(*parts))
     opt = zmin >= bound * (1.0 - OPT_RTOL)
     wall = time.perf_counter() - t0
     if not batched:
