@@ -22,8 +22,9 @@ $(STAMP): pyproject.toml | $(BIN)/python
 setup: $(STAMP)
 
 # pytest exit code 5 ("no tests collected") is a failure here, like any non-zero code.
+# One OpenMP thread by default: on 2 shared cores, oversubscribed threads slow torch several-fold.
 test: setup
-	$(BIN)/python -m pytest -q
+	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q --durations=15
 
 lint: setup
 	$(BIN)/ruff check marl_irs train eval tests
