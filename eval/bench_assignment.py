@@ -79,14 +79,16 @@ def random_weights(n: int, m: int, seed: int) -> np.ndarray:
 def cpsat_plain(w: np.ndarray, time_limit_s: float) -> tuple[np.ndarray | None, float, float]:
     """Plain per-element CP-SAT: booleans x[n, m], exactly one per element, Z <= sum_n W x.
 
-    Weights are scaled to integers ``W = floor(s w) + 1`` with ``s = 1e6 / mean(w)``; returns
-    (assignment, float upper bound from CP-SAT's proven bound, wall time incl. model build).
+    Weights are scaled to integers ``W = floor(s w) + 1`` with ``s = 1e9 / Z_eq``, ``Z_eq =
+    N / sum_m 1/mean_n w[n, m]`` (the equal-weights LP value, so Z is ~1e9 and the rounding is
+    ~1e-7 relative); returns (assignment, float upper bound from CP-SAT's proven bound, wall time
+    including the model build).
     """
     from ortools.sat.python import cp_model
 
     t0 = time.perf_counter()
     n, m = w.shape
-    s = 1e6 / max(float(w.mean()), 1e-300)
+    s = 1e9 / max(n / float((1.0 / np.maximum(w.mean(0), 1e-300)).sum()), 1e-300)
     wi = (np.floor(w * s) + 1).astype(np.int64)
     model = cp_model.CpModel()
     x = [[model.new_bool_var("") for _ in range(m)] for _ in range(n)]
