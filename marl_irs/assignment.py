@@ -593,7 +593,7 @@ def _solve_exact_one(
         stage = "local_search"
     if lb < ub * (1.0 - tol) and time.perf_counter() < deadline:
         n_rows = np.unique(np.minimum(w, ub), axis=0).shape[0]
-        if n_rows * m <= CPSAT_MAX_PAIRS and lb > 0:
+        if n_rows * m <= CPSAT_MAX_PAIRS and ub > 0:
             tc, bc, st = _cpsat(w, t, lb, ub, rel_gap, deadline, seed)
             info["cpsat_status"] = st
             stage = "cpsat"
