@@ -18,7 +18,7 @@ Outputs: ``docs/figures/assignment_bench.csv`` (one row per instance and method)
 ``docs/figures/assignment_fast.csv`` (throughput), ``docs/figures/assignment_time_vs_n.png``
 and a markdown summary on stdout (pasted into docs/results_assignment.md).
 
-    python eval/bench_assignment.py --quick     # about a minute (GEKKO at N = 16 only)
+    python eval/bench_assignment.py --quick     # < 1 min (GEKKO at N = 16 only)
     python eval/bench_assignment.py             # full (~15-20 min on 2 cores)
 """
 
@@ -164,7 +164,7 @@ def run_instances(args, rows: list[dict]) -> None:
             for n in NS:
                 if m > n or (quick and n == 1600):
                     continue
-                if kind == "random" and n > (400 if not quick else 100):
+                if kind == "random" and n > (400 if not quick else 36):
                     continue
                 if kind == "paper":
                     k_inst = 2 if quick else (12 if n <= 400 else 6)
@@ -178,7 +178,7 @@ def run_instances(args, rows: list[dict]) -> None:
 
 def bench_one(args, rows, kind, n, m, seed, w) -> None:
     quick = args.quick
-    tl_exact = (0.5 if kind == "random" else 2.0) if quick else (5.0 if kind == "random" else 10.0)
+    tl_exact = 0.3 if quick else (5.0 if kind == "random" else 10.0)
     res = {}
     rep = 5 if n <= 400 else 1
     with warnings.catch_warnings():
@@ -189,7 +189,7 @@ def bench_one(args, rows, kind, n, m, seed, w) -> None:
         r, dt = timed(lambda: A.solve(w, "fast"), rep)
         res["fast"] = (r.train_of, r.objective, r.bound, r.optimal, r.status, dt)
     if n * m <= (1600 if quick else 25600) and seed < 4:
-        t, ub, dt = cpsat_plain(w, 1.0 if quick else 5.0)
+        t, ub, dt = cpsat_plain(w, 0.5 if quick else 5.0)
         obj = float(A.objective_of(w, t)) if t is not None else math.nan
         proven = t is not None and obj >= ub * (1 - 1e-6)
         res["cpsat_plain"] = (t, obj, ub, proven, "optimal" if proven else "limit", dt)
@@ -230,7 +230,10 @@ def fast_throughput(args, rows: list[dict]) -> None:
             walls.append(time.perf_counter() - t0)
         wall = min(walls)
         k = 200 if not args.quick else 60
-        ref = np.array([A.solve(w[i].double().numpy(), time_limit_s=5.0).objective for i in range(k)])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", A.AssignmentNotProvenWarning)
+            tl = 0.3 if args.quick else 5.0
+            ref = np.array([A.solve(w[i].double().numpy(), time_limit_s=tl).objective for i in range(k)])
         fo = r.objective[:k].double().numpy()
         true_gap = 1 - fo / ref
         rows.append(
@@ -240,12 +243,12 @@ def fast_throughput(args, rows: list[dict]) -> None:
         )
     torch.set_num_threads(2)
     # random weights: gap to the exact solver's best (bounded) result
-    k = 100 if not args.quick else 30
+    k = 100 if not args.quick else 20
     wr = torch.rand(k, n, m, generator=gen, dtype=torch.float64)
     r = A.solve(wr, "fast")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", A.AssignmentNotProvenWarning)
-        ex = [A.solve(wr[i].numpy(), time_limit_s=1.0) for i in range(k)]
+        ex = [A.solve(wr[i].numpy(), time_limit_s=0.3 if args.quick else 1.0) for i in range(k)]
     best = np.array([e.objective for e in ex])
     bnd = np.array([e.bound for e in ex])
     fo = r.objective.numpy()
