@@ -1,7 +1,8 @@
 """The paper's evaluation in one command (fig. 7-10, the methods table, beyond the paper).
 
     python eval/paper.py                                   # train 5 seeds (default config), evaluate
-    python eval/paper.py policy=outputs/a,outputs/b        # evaluate trained runs of train/sac.py
+    python eval/paper.py 'policy=[outputs/a,outputs/b]'    # evaluate trained runs of train/sac.py
+    python eval/paper.py policy=outputs/a                  # (a comma-separated string works when quoted)
     python eval/paper.py preset=quick                      # <= 5 min: tiny training, short horizon
     python eval/paper.py seeds=3 scenario.seeds=3 beyond.enabled=false
 
@@ -35,7 +36,8 @@ def main(cfg: DictConfig) -> dict:
     opts = OmegaConf.to_container(cfg, resolve=True)
     hc = HydraConfig.get()
     out = Path(hc.runtime.output_dir)
-    command = " ".join(["python eval/paper.py", *hc.overrides.task])
+    hyd = [o for o in hc.overrides.hydra if o.startswith("hydra.run.dir")]
+    command = " ".join(["python eval/paper.py", *hc.overrides.task, *hyd])
     data = run(opts, out, command)
     lo = data.get("learned_over_oracle") or {}
     log.info("wrote %s (learned/oracle on the paper scenario: %s)", out / "results_paper.md",

@@ -4,7 +4,7 @@ defaults:
   - _self_
   - preset: null        # quick: tiny training + short horizon, <= 5 min (tests)  (configs/eval/preset/)
 
-policy: null            # run directory(ies) of train/sac.py, comma-separated; null = train `seeds` first
+policy: null            # run directory of train/sac.py, or a list 'policy=[a,b]'; null = train `seeds` first
 seeds: 5                # training seeds 0..seeds-1 when no policy is given
 train_overrides: []     # extra overrides for each train/sac.py run (e.g. [collector.total_frames=300000])
 train_dir: null         # where trained runs go (null = <run dir>/train_seed<k>); existing finished runs are reused
@@ -29,7 +29,7 @@ pathloss:               # fig. 8: trajectories for (delta_bu, delta_ut) pairs (t
                         #       paper-trained policy on the other pairs (transfer) next to their oracle
 
 assignment_time:        # fig. 7(b); read from eval/bench_assignment.py's JSON if it exists, else measured
-  bench_csv: docs/figures/assignment_bench.csv   # eval/bench_assignment.py's per-instance CSV
+  bench_csv: [docs/figures/assignment_bench.csv, docs/figures/assignment_bench_quick.csv]  # eval/bench_assignment.py's CSV (first found)
   sides: [4, 6, 8, 10, 14, 20]   # nx = ny elements per side
   slots: 5
   repeats: 3
@@ -38,6 +38,10 @@ beyond:
   enabled: true
   phase_bits: [null, 3, 2, 1]   # coherent model: continuous (null) and b-bit phases
   realistic: true               # also the `realistic` env preset (configs/env/realistic.yaml) if it exists
+  realistic_opts:               # 1024 elements per UAV: exact CP-SAT per slot hits its 10 s limit
+    oi_assignment: fast         # OI scored with the fast solver there (exact: ~4 min per episode)
+    scenarios: 1                # scenario seeds 0..n-1
+    grid: {xy_step_m: 55.0}     # coarser oracle grid (plans are ~10x the paper case's cost)
 
 publish: true           # copy figures to docs/figures/paper_*.png and the report to docs/results_paper.md
 figures_prefix: paper_  # file-name prefix of the published figures

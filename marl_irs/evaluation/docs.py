@@ -3,8 +3,8 @@
 ``docs/results.md`` is hand-written around marked blocks:
 
 * ``<!-- BEGIN include:docs/results_channel.md -->`` ... ``<!-- END include:docs/results_channel.md -->``:
-  replaced by that fragment's current content, headings demoted by ``demote`` levels (so a
-  fragment's ``# Title`` becomes a subsection); the fragments stay where they are;
+  replaced by that fragment's current content, its headings shifted so the top one becomes
+  level ``level`` (a subsection of results.md's section); the fragments stay where they are;
 * ``<!-- BEGIN <name> -->`` ... ``<!-- END <name> -->``: a generated block written by a script
   (:func:`update_block`, e.g. ``scaling`` by ``eval/scaling.py publish=true``).
 
@@ -20,7 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "docs" / "results.md"
 
-__all__ = ["include_fragments", "update_block"]
+__all__ = ["include_fragments", "shift_headings", "update_block"]
 
 
 def _block_re(name: str) -> re.Pattern:
@@ -45,18 +45,31 @@ def update_block(path: str | Path, name: str, content: str) -> bool:
     return False
 
 
-def _demote(md: str, levels: int) -> str:
+def _headings(md: str) -> list[tuple[int, int]]:
+    """``(line index, level)`` of the markdown headings outside code fences."""
     out, fence = [], False
-    for line in md.splitlines():
+    for i, line in enumerate(md.splitlines()):
         if line.lstrip().startswith("```"):
             fence = not fence
-        if not fence and re.match(r"^#{1,6} ", line):
-            line = "#" * levels + line
-        out.append(line)
-    return "\n".join(out)
+        m = re.match(r"^(#{1,6}) ", line)
+        if not fence and m:
+            out.append((i, len(m.group(1))))
+    return out
 
 
-def include_fragments(path: str | Path = RESULTS, demote: int = 2) -> list[str]:
+def shift_headings(md: str, level: int) -> str:
+    """Shift every heading so the top-level one becomes ``level`` (capped at 6)."""
+    hs = _headings(md)
+    if not hs:
+        return md
+    shift = level - min(lv for _, lv in hs)
+    lines = md.splitlines()
+    for i, lv in hs:
+        lines[i] = "#" * min(6, max(1, lv + shift)) + lines[i][lv:]
+    return "\n".join(lines)
+
+
+def include_fragments(path: str | Path = RESULTS, level: int = 3) -> list[str]:
     """Refresh every ``include:<file>`` block of ``path`` from ``<file>`` (relative to the repo
     root). Missing fragments leave a note. Returns the fragments included."""
     path = Path(path)
@@ -66,7 +79,7 @@ def include_fragments(path: str | Path = RESULTS, demote: int = 2) -> list[str]:
     for name in names:
         src = ROOT / name.split(":", 1)[1]
         if src.is_file():
-            body = _demote(src.read_text(), demote)
+            body = shift_headings(src.read_text(), level)
             done.append(str(src.relative_to(ROOT)))
         else:
             body = f"*(`{src.relative_to(ROOT)}` does not exist yet.)*"

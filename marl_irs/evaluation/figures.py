@@ -103,7 +103,7 @@ def fig7(
         a.axhline(v / div, ls=styles[i % len(styles)], color="k" if "oracle" in name else "0.5", lw=1, label=name)
     a.set_xlabel("env-steps")
     a.set_ylabel(f"Σ_k R̄(k) on the paper scenario [{uname}]")
-    a.set_title("(a) convergence (eval: exact assignment, deterministic policy)")
+    a.set_title("(a) convergence (deterministic policy, exact OI)", fontsize=10)
     a.legend(fontsize=7)
     b = ax[0, 1]
     for name, (n, t) in assignment_time.items():
@@ -112,7 +112,9 @@ def fig7(
     b.set_yscale("log")
     b.set_xlabel("IRS elements N (4 trains)")
     b.set_ylabel("time per slot [ms]")
-    b.set_title("(b) assignment time vs reflectors" + (f"\n{assignment_source}" if assignment_source else ""), fontsize=9)
+    b.set_title("(b) assignment time vs reflectors", fontsize=10)
+    if assignment_source:
+        b.text(0.01, 0.99, assignment_source, transform=b.transAxes, fontsize=6, va="top", wrap=True)
     b.legend(fontsize=7)
     c = ax[1, 0]
     _plot_band(c, reward, "mean reward per env-step", color="tab:purple")
@@ -189,22 +191,30 @@ def fig8(path: str | Path, panels: Sequence[Mapping]) -> Path:
     return _save(fig, path)
 
 
-def rbar_figure(path: str | Path, panels: Sequence[tuple[str, Mapping[str, np.ndarray]]], suptitle: str = "") -> Path:
-    """R̄(k) over slots. Each panel ``(title, {label: [R, K]})``; R > 1 draws mean and range."""
+def rbar_figure(path: str | Path, panels: Sequence[tuple[str, Mapping[str, np.ndarray]]], suptitle: str = "",
+                log_row: bool = True) -> Path:
+    """R̄(k) over slots. Each panel ``(title, {label: [R, K]})``; R > 1 draws mean and range.
+    ``log_row`` adds the same panels with a logarithmic y axis below (R̄ spans decades)."""
     plt = _plt()
-    fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 4.2), squeeze=False)
+    rows = 2 if log_row else 1
+    fig, axes = plt.subplots(rows, len(panels), figsize=(6.2 * len(panels), 4.0 * rows), squeeze=False)
     div, uname = rate_unit(np.concatenate([np.ravel(y) for _, ser in panels for y in ser.values()]))
-    for ax, (title, series) in zip(axes[0], panels):
-        for label, y in series.items():
-            y = np.atleast_2d(np.asarray(y)) / div
-            k = np.arange(1, y.shape[1] + 1)
-            (line,) = ax.plot(k, y.mean(0), label=label + (f" (mean of {y.shape[0]})" if y.shape[0] > 1 else ""))
-            if y.shape[0] > 1:
-                ax.fill_between(k, y.min(0), y.max(0), color=line.get_color(), alpha=0.2, lw=0)
-        ax.set_xlabel("slot k [s]")
-        ax.set_ylabel(f"R̄(k) = min_m R_m(k) [{uname}]")
-        ax.set_title(title, fontsize=10)
-        ax.legend(fontsize=7)
+    for row in range(rows):
+        for ax, (title, series) in zip(axes[row], panels):
+            for label, y in series.items():
+                y = np.atleast_2d(np.asarray(y)) / div
+                k = np.arange(1, y.shape[1] + 1)
+                (line,) = ax.plot(k, y.mean(0), label=label + (f" (mean of {y.shape[0]})" if y.shape[0] > 1 else ""))
+                if y.shape[0] > 1:
+                    ax.fill_between(k, y.min(0), y.max(0), color=line.get_color(), alpha=0.2, lw=0)
+            ax.set_xlabel("slot k [s]")
+            ax.set_ylabel(f"R̄(k) = min_m R_m(k) [{uname}]")
+            if row == 1:
+                ax.set_yscale("log")
+                ax.set_title("(log scale)", fontsize=9)
+            else:
+                ax.set_title(title, fontsize=10)
+                ax.legend(fontsize=7)
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
     fig.tight_layout()
@@ -212,7 +222,7 @@ def rbar_figure(path: str | Path, panels: Sequence[tuple[str, Mapping[str, np.nd
 
 
 def beyond_figure(path: str | Path, variants: Sequence[str], methods: Sequence[str], values: np.ndarray, errors: np.ndarray | None = None,
-                  ylabel: str = "Σ_k R̄(k) / OU-OI (oracle) of the same model") -> Path:
+                  ylabel: str = "Σ_k R̄(k) / OU-OI (oracle), same model and scenario") -> Path:
     """Grouped bars: ``values [V, Mth]`` per rate-model variant and method."""
     plt = _plt()
     v_n, m_n = values.shape
@@ -224,19 +234,21 @@ def beyond_figure(path: str | Path, variants: Sequence[str], methods: Sequence[s
     ax.set_xticks(np.arange(v_n))
     ax.set_xticklabels(variants, fontsize=8)
     ax.set_ylabel(ylabel, fontsize=9)
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.18))
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     return _save(fig, path)
 
 
 def scaling_figure(path: str | Path, rows: Sequence[Mapping]) -> Path:
-    """Scaling study: per ``n_train`` a line over ``n_uav`` for (a) Σ R̄ of the learned policy
-    relative to the best controller, (b) env-steps/s, (c) assignment time, (d) training time to
-    the target fraction. ``rows``: one dict per sweep point (see :mod:`.scaling`)."""
+    """Scaling study: per ``(n_train, elements)`` a line over ``n_uav`` for (a) Σ R̄ of the
+    learned policy relative to the best controller, (b) env-steps/s, (c) assignment time, and
+    (d) the training curves (learned / best controller against wall time) with the target.
+    ``rows``: one dict per sweep point (see :mod:`.scaling`)."""
     plt = _plt()
     fig, ax = plt.subplots(2, 2, figsize=(11, 7.5))
     keys = sorted({(r["n_train"], r["n_elements_per_uav"]) for r in rows})
+    uavs = sorted({r["n_uav"] for r in rows})
     for i, (m, n_el) in enumerate(keys):
         sel = sorted((r for r in rows if r["n_train"] == m and r["n_elements_per_uav"] == n_el), key=lambda r: r["n_uav"])
         u = [r["n_uav"] for r in sel]
@@ -246,8 +258,15 @@ def scaling_figure(path: str | Path, rows: Sequence[Mapping]) -> Path:
         ax[0, 1].plot(u, [r["env_steps_per_s"] for r in sel], "o-", color=c, label=lab)
         ax[1, 0].plot(u, [r["assign_ms"]["fast"] for r in sel], "o-", color=c, label=lab + " fast")
         ax[1, 0].plot(u, [r["assign_ms"]["exact"] for r in sel], "s--", color=c, label=lab + " exact")
-        t = [r["time_to_target_s"] if r["time_to_target_s"] is not None else np.nan for r in sel]
-        ax[1, 1].plot(u, t, "o-", color=c, label=lab)
+        styles = ["-", "--", ":", "-."]
+        for j, r in enumerate(sel):
+            cv = r.get("curve")
+            best = r["objective_bps"].get(r["best_controller"], 0.0)
+            if not cv or best <= 0:
+                continue
+            t = np.asarray(cv[0], dtype=float) / max(1, r["train_frames"]) * r["train_wall_s"]
+            ax[1, 1].plot(t, np.asarray(cv[1], dtype=float) / best, styles[j % len(styles)], color=c,
+                          label=f"{r['n_uav']} UAV, M={m}, N={n_el}")
     ax[0, 0].axhline(1.0, color="k", lw=0.8, ls=":")
     ax[0, 0].set_ylabel("learned Σ R̄ / best controller")
     ax[0, 0].set_title("(a) learned policy vs best controller (paper layout)")
@@ -258,11 +277,16 @@ def scaling_figure(path: str | Path, rows: Sequence[Mapping]) -> Path:
     ax[1, 0].set_yscale("log")
     ax[1, 0].set_title("(c) assignment time (all UAVs' elements jointly)")
     frac = rows[0].get("target_fraction", 0.9) if rows else 0.9
-    ax[1, 1].set_ylabel("wall time [s]")
-    ax[1, 1].set_title(f"(d) training time to {frac:.0%} of the best controller (NaN: not reached)")
-    for a in ax.flat:
+    ax[1, 1].axhline(frac, color="k", lw=0.8, ls=":", label=f"target {frac:.0%}")
+    ax[1, 1].set_xlabel("training wall time [s] (run average rate)")
+    ax[1, 1].set_ylabel("eval Σ R̄ / best controller")
+    ax[1, 1].set_title("(d) training curves and the time-to-target line")
+    for a in (ax[0, 0], ax[0, 1], ax[1, 0]):
         a.set_xlabel("UAVs")
         a.set_xscale("log", base=2)
+        a.set_xticks(uavs)
+        a.set_xticklabels([str(v) for v in uavs])
+    for a in ax.flat:
         a.legend(fontsize=6)
         a.grid(alpha=0.3)
     fig.tight_layout()

@@ -239,6 +239,7 @@ def build_trajectories(
     plan_cfg: EnvConfig | None = None,
     reuse: TrajectorySet | None = None,
     on_progress: Callable[[str], None] | None = None,
+    fly_assignment: str = "exact",
 ) -> TrajectorySet:
     """Make the trajectories ``kinds`` on every scenario seed.
 
@@ -252,6 +253,8 @@ def build_trajectories(
         plan_cfg: config the oracles plan on (default ``cfg``; e.g. the continuous-phase model
             when scoring b-bit quantisation, whose per-cell planning is ~5x slower).
         reuse: take kinds already in this set instead of recomputing them.
+        fly_assignment: the assignment the learned policy flies under (its observation holds
+            the last R̄, so the path depends on it; OI = ``exact``).
     """
     out = TrajectorySet()
     pcfg = plan_cfg or cfg
@@ -269,7 +272,7 @@ def build_trajectories(
             for actor in actors:
                 row = []
                 for s in scenarios.seeds:
-                    sim = Simulator(scenarios.config(cfg, s).replace(assignment="exact"), 1, seed=SCORE_SEED_OFFSET + s)
+                    sim = Simulator(scenarios.config(cfg, s).replace(assignment=fly_assignment), 1, seed=SCORE_SEED_OFFSET + s)
                     row.append(_positions_of(sim, _policy_controller(actor), SCORE_SEED_OFFSET + s))
                 per_r.append(row)
         else:
@@ -349,8 +352,13 @@ def score_methods(
     scenarios: ScenarioSet,
     methods: Sequence[MethodSpec],
     trajectories: TrajectorySet,
+    assignment_of: dict[str, str] | None = None,
 ) -> EvalResult:
-    """Replay every method's trajectory under its assignment on every scenario seed."""
+    """Replay every method's trajectory under its assignment on every scenario seed.
+
+    ``assignment_of`` overrides the scheme -> solver map (e.g. ``{"OI": "fast"}`` where exact
+    CP-SAT per slot is too slow, as on the 1024-element realistic preset)."""
+    amap = {**ASSIGNMENT_OF, **(assignment_of or {})}
     mins: dict[str, np.ndarray] = {}
     rates: dict[str, np.ndarray] = {}
     for m in methods:
@@ -359,7 +367,7 @@ def score_methods(
         for r in range(pos.shape[0]):
             row_m, row_r = [], []
             for j, s in enumerate(scenarios.seeds):
-                mr, rt = score_positions(scenarios.config(cfg, s), pos[r, j], m.assignment, SCORE_SEED_OFFSET + s)
+                mr, rt = score_positions(scenarios.config(cfg, s), pos[r, j], amap[m.scheme], SCORE_SEED_OFFSET + s)
                 row_m.append(mr)
                 row_r.append(rt)
             rr.append(np.stack(row_m))

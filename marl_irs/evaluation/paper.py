@@ -224,8 +224,11 @@ def _frac(ci: CI) -> str:
 def assignment_time_data(cfg: EnvConfig, opts: Mapping) -> tuple[dict, str]:
     """Fig. 7(b) data ``{method: (N list, seconds list)}``: from eval/bench_assignment.py's CSV
     (paper-geometry instances, M = 4, median per N) if present, else measured here."""
-    path = opts.get("bench_csv")
-    if path and (ROOT / path).is_file():
+    cands = opts.get("bench_csv") or []
+    cands = [cands] if isinstance(cands, str) else list(cands)
+    for path in cands:
+        if not (ROOT / path).is_file():
+            continue
         rows = list(csv.DictReader((ROOT / path).open()))
         data: dict[str, dict[int, list[float]]] = {}
         for r in rows:
@@ -237,7 +240,7 @@ def assignment_time_data(cfg: EnvConfig, opts: Mapping) -> tuple[dict, str]:
                 continue
         if data:
             out = {m: (sorted(v), [float(np.median(v[n])) for n in sorted(v)]) for m, v in data.items()}
-            return out, f"from eval/bench_assignment.py ({path}), median over instances"
+            return out, f"from eval/bench_assignment.py ({path}), paper-geometry instances, M = 4, median"
     from marl_irs.evaluation.timing import assignment_times
 
     r = assignment_times(cfg, sides=tuple(opts.get("sides", (4, 10))), n_slots=int(opts.get("slots", 3)),
@@ -279,7 +282,11 @@ def _summaries(res: EvalResult) -> dict:
                 "all": _ci_dict(gain(res, "ou_oi_learned", "ou_oi_oracle"))}
         for k in ("paper", "all"):  # gain -> fraction
             frac[k] = {**frac[k], "mean": frac[k]["mean"] + 1, "lo": frac[k]["lo"] + 1, "hi": frac[k]["hi"] + 1}
-    return {"gains": g, "ordering": orders, "learned_over_oracle": frac}
+    rel = {}
+    for m in res.methods:  # paired ratio to the same scenario's oracle OU-OI
+        c = gain(res, m.key, "ou_oi_oracle")
+        rel[m.key] = {**c.to_dict(), "mean": c.mean + 1, "lo": c.lo + 1, "hi": c.hi + 1}
+    return {"gains": g, "ordering": orders, "learned_over_oracle": frac, "relative_to_oracle": rel}
 
 
 def _ci(d: Mapping) -> CI:
@@ -317,7 +324,8 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
     t0 = time.perf_counter()
     policy = opts.get("policy")
     if policy:
-        run_dirs = [Path(p.strip()) for p in str(policy).split(",") if p.strip()]
+        items = policy if isinstance(policy, (list, tuple)) else str(policy).split(",")
+        run_dirs = [Path(str(p).strip()) for p in items if str(p).strip()]
         trained_here = False
     else:
         n = int(opts.get("seeds", 5))
@@ -477,11 +485,17 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
                 rc = rc.replace(reward="minrate", layout="paper")
                 use_learned = rc.n_uav == base.n_uav and rc.n_train == base.n_train
                 core_r = [m for m in core if use_learned or m.trajectory != "learned"]
-                tr_r = build_trajectories(rc, scen, _kinds(core_r), actors=actors, grid_kw=grid_kw)
-                rv = score_methods(rc, scen, core_r, tr_r)
-                beyond.append({"variant": "realistic preset (configs/env/realistic.yaml)" + (" — learned = paper policy flown closed-loop" if use_learned else ""),
+                r_opts = b_opts.get("realistic_opts") or {}
+                scen_r = ScenarioSet(tuple(range(int(r_opts.get("scenarios", 1)))), scen.jitter_train_m, scen.jitter_bs_m)
+                grid_r = {**grid_kw, **{k: v for k, v in (r_opts.get("grid") or {}).items() if v is not None}}
+                oi = str(r_opts.get("oi_assignment", "fast"))
+                tr_r = build_trajectories(rc, scen_r, _kinds(core_r), actors=actors, grid_kw=grid_r, fly_assignment=oi)
+                rv = score_methods(rc, scen_r, core_r, tr_r, assignment_of={"OI": oi})
+                beyond.append({"variant": "realistic preset (configs/env/realistic.yaml)"
+                               + (" — learned = paper policy flown closed-loop" if use_learned else ""),
                                "config": {"rate_model": rc.rate_model, "phase_bits": rc.phase_bits, "n_elements": rc.n_elements,
-                                          "pathloss": rc.channel.pathloss},
+                                          "pathloss": rc.channel.pathloss, "oi_assignment": oi,
+                                          "scenarios": list(scen_r.seeds), "grid_kw": grid_r},
                                "summary": method_summary(rv), **_summaries(rv)})
     timings["beyond_s"] = time.perf_counter() - t0
     if beyond:
@@ -489,13 +503,13 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
         vals = np.full((len(beyond), len(show)), np.nan)
         errs = np.full_like(vals, np.nan)
         for i, b in enumerate(beyond):
-            ref = b["summary"]["ou_oi_oracle"]["all"]["mean"]
             for j, k in enumerate(show):
-                if k in b["summary"] and ref > 0:
-                    vals[i, j] = b["summary"][k]["all"]["mean"] / ref
-                    errs[i, j] = 0.5 * (b["summary"][k]["all"]["hi"] - b["summary"][k]["all"]["lo"]) / ref
+                if k in b["relative_to_oracle"]:
+                    r = b["relative_to_oracle"][k]
+                    vals[i, j] = r["mean"]
+                    errs[i, j] = 0.5 * (r["hi"] - r["lo"])
         figs["beyond"] = F.beyond_figure(fig_dir / "beyond_rate_models.png",
-                                         [b["variant"].split(" — ")[0].replace(", ", ",\n") for b in beyond],
+                                         [b["variant"].split(" — ")[0].split(" (configs")[0].replace(", ", ",\n") for b in beyond],
                                          [labels.get(k, k) for k in show], vals, errs)
 
     # ------------------------------------------------------------ outputs
@@ -579,7 +593,8 @@ def render_markdown(data: Mapping, labels: Mapping[str, str], unit: tuple[float,
     ]
     summ = data["summary"]
     n_scen = len(data["scenarios"]["seeds"])
-    lines.append(markdown_table(summ, unit, n_scen))
+    rel = {k: _frac(_ci(v)) for k, v in data["relative_to_oracle"].items()}
+    lines.append(markdown_table(summ, unit, n_scen, {"/ OU-OI (oracle), paired, all scenarios": rel}))
     lines += ["", "### Gains of OU-OI (paired per seed and scenario)", "",
               "| gain | reading | paper scenario | all scenarios | paper reports |", "| --- | --- | --- | --- | --- |"]
     for k, g in data["gains"].items():
@@ -621,8 +636,8 @@ def render_markdown(data: Mapping, labels: Mapping[str, str], unit: tuple[float,
     if data["beyond"]:
         lines += ["## Beyond the paper: rate model and phase quantisation", "",
                   f"![beyond]({rel(figs['beyond'])})", "",
-                  "Bars: Σ_k R̄(k) over all scenarios relative to the same model's oracle OU-OI (error bars: 95 % interval / "
-                  "oracle mean). Learned = the additive-trained OI trajectories replayed under each model (not retrained); "
+                  "Bars: Σ_k R̄(k) relative to the same model's oracle OU-OI on the same scenario (paired ratio, mean "
+                  "over all training seeds x scenarios; error bars: 95 % t-interval). Learned = the additive-trained OI trajectories replayed under each model (not retrained); "
                   "oracles are replanned per model (b-bit variants reuse the continuous-phase plan, since per-cell "
                   "quantised planning costs ~5x; the replay is scored with quantised phases).", "",
                   f"| model | SU-OI [{uname}] | OU-OI learned | OU-OI oracle | OU-OI/SU-OI (oracle) | OU-OI/OU-SI (oracle) | "

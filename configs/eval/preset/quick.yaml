@@ -8,7 +8,7 @@ scenario:
   seeds: 2
 oracle:
   xy_step_m: 55.0
-  z_step_m: 100.0
+  z_step_m: 50.0         # < v_max dt = 55 m, so the DP can change altitude
 pathloss:
   pairs: [[2.6, 2.8], [2.2, 2.4], [3.0, 3.2]]
 assignment_time:

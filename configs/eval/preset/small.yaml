@@ -1,9 +1,9 @@
 # @package _global_
-# eval/scaling.py on a 2-core machine in <= 30 min: 1-4 UAVs x 4-8 trains, 6x6 and 10x10 elements,
-# short trainings (30k env-steps), exact assignment time capped at 2 s per instance.
+# eval/scaling.py on a 2-core machine in <= 30 min: 1, 2, 4 UAVs x 4, 8 trains, 10x10 elements per UAV,
+# short trainings (20k env-steps, 128-unit networks), exact assignment time capped at 2 s per instance.
 train:
-  total_frames: 30000
-  overrides: [env.num_envs=32, collector.init_random_frames=5120, buffer.capacity=50000]
+  total_frames: 20480
+  overrides: [env.num_envs=32, collector.init_random_frames=5120, buffer.capacity=50000, network.hidden=128]
 eval:
   assign_slots: 3
   assign_repeats: 1
