@@ -29,13 +29,6 @@ from marl_irs.sim import Simulator
 SMALL = ChannelParams(nx=2, ny=2)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
 
 def test_dp_on_a_hand_made_table():
     # a line of 3 cells, moves -1/0/+1; rewards favour going right then back

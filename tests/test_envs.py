@@ -18,13 +18,6 @@ from torchrl.envs.utils import check_env_specs, step_mdp  # noqa: E402
 SMALL = {"nx": 4, "ny": 4}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
 
 def _wrap(env):
     with warnings.catch_warnings():

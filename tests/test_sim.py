@@ -18,14 +18,6 @@ from marl_irs.sim import Simulator, reward_scale
 SMALL = ChannelParams(nx=3, ny=3)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # small tensors: intra-op threads only add synchronisation (badly so on a loaded 2-core box)
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
 
 def _clone_trains(t: TrainState) -> TrainState:
     return TrainState(t.vertices.clone(), t.cum_len.clone(), t.track_of.clone(), t.s_m.clone(), t.v_mps.clone())
