@@ -3,6 +3,7 @@
     python eval/paper.py                                   # train 5 seeds (default config), evaluate
     python eval/paper.py 'policy=[outputs/a,outputs/b]'    # evaluate trained runs of train/sac.py
     python eval/paper.py policy=outputs/a                  # (a comma-separated string works when quoted)
+    python eval/paper.py policy=latest                     # the newest run under outputs/ (after `make train`)
     python eval/paper.py preset=quick                      # <= 5 min: tiny training, short horizon
     python eval/paper.py seeds=3 scenario.seeds=3 beyond.enabled=false
 

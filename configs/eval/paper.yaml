@@ -4,7 +4,7 @@ defaults:
   - _self_
   - preset: null        # quick: tiny training + short horizon, <= 5 min (tests)  (configs/eval/preset/)
 
-policy: null            # run directory of train/sac.py, or a list 'policy=[a,b]'; null = train `seeds` first
+policy: null            # run directory of train/sac.py, a list 'policy=[a,b]', or latest (newest run under outputs/, e.g. after `make train`); null = train `seeds` first
 seeds: 5                # training seeds 0..seeds-1 when no policy is given
 train_overrides: []     # extra overrides for each train/sac.py run (e.g. [collector.total_frames=300000])
 train_dir: null         # where trained runs go (null = <run dir>/train_seed<k>); existing finished runs are reused

@@ -58,7 +58,7 @@ log = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[2]
 TRAIN_SCRIPT = ROOT / "train" / "sac.py"
 
-__all__ = ["machine_info", "run", "train_policies", "env_yaml_config"]
+__all__ = ["env_yaml_config", "latest_run", "machine_info", "run", "train_policies"]
 
 
 # ----------------------------------------------------------------------------------------
@@ -161,6 +161,16 @@ def train_policies(
     while running:
         reap(running.pop(0))
     return [Path(d) for d in run_dirs]
+
+
+def latest_run(root: Path | None = None) -> Path:
+    """The newest finished ``train/sac.py`` run under ``outputs/`` (e.g. the one ``make train``
+    just wrote): ``policy=latest``."""
+    root = root or ROOT / "outputs"
+    runs = [p.parent for p in root.glob("*/*/summary.json") if (p.parent / "policy.pt").is_file()]
+    if not runs:
+        raise FileNotFoundError(f"no finished train/sac.py run under {root} (run `make train` first)")
+    return max(runs, key=lambda p: (p / "summary.json").stat().st_mtime)
 
 
 def _load(run_dirs: Sequence[Path]):
@@ -323,7 +333,10 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
     # ------------------------------------------------------------ policies
     t0 = time.perf_counter()
     policy = opts.get("policy")
-    if policy:
+    if policy == "latest":
+        run_dirs = [latest_run()]
+        trained_here = False
+    elif policy:
         items = policy if isinstance(policy, (list, tuple)) else str(policy).split(",")
         run_dirs = [Path(str(p).strip()) for p in items if str(p).strip()]
         trained_here = False

@@ -215,13 +215,14 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def aggregate(sweep_dir: str | Path, command: str = "", publish: bool = False, prefix: str = "scaling_") -> dict:
+def aggregate(sweep_dir: str | Path, command: str = "", publish: bool = False, prefix: str = "scaling_",
+              wandb: bool = True) -> dict:
     """Collect every ``point.json`` under ``sweep_dir``: ``scaling.json``, ``scaling.md``, the
     figure and ``marl_eval.json``; with ``publish`` also docs/figures/ and docs/results.md."""
     from marl_irs.evaluation import figures as F
     from marl_irs.evaluation.docs import update_block
     from marl_irs.evaluation.paper import machine_info
-    from marl_irs.evaluation.report import marl_eval_json
+    from marl_irs.evaluation.report import log_wandb, marl_eval_json
 
     sweep_dir = Path(sweep_dir)
     sweep_cmd = _sweep_command(sweep_dir) or command
@@ -257,6 +258,14 @@ def aggregate(sweep_dir: str | Path, command: str = "", publish: bool = False, p
         task = f"{r['n_uav']}uav_{r['n_train']}trains_{r['n_elements_per_uav']}el"
         tasks[task] = {alg: [[v]] for alg, v in r["objective_bps"].items()}
     marl_eval_json(sweep_dir / "marl_eval.json", "marl-irs-scaling", tasks)
+    if wandb:  # one offline run with the table and the figure (skipped if wandb fails)
+        cols = ["n_uav", "n_train", "n_elements_per_uav", "learned_bps", "static_bps", "greedy_bps", "learned_over_best",
+                "env_steps_per_s", "assign_fast_ms", "assign_exact_ms", "train_wall_s", "time_to_target_s"]
+        trows = [[r["n_uav"], r["n_train"], r["n_elements_per_uav"], r["objective_bps"]["learned"], r["objective_bps"]["static"],
+                  r["objective_bps"]["greedy"], r["learned_over_best"], r["env_steps_per_s"], r["assign_ms"]["fast"],
+                  r["assign_ms"]["exact"], r["train_wall_s"], r["time_to_target_s"]] for r in rows]
+        log_wandb(sweep_dir, "scaling-study", {"command": sweep_cmd}, {"points": len(rows)}, {"scaling": (cols, trows)},
+                  {"scaling_study": fig}, job_type="scaling")
     if publish:
         dst = ROOT / "docs" / "figures"
         dst.mkdir(parents=True, exist_ok=True)
