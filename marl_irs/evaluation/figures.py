@@ -58,6 +58,20 @@ def _save(fig, path: str | Path, dpi: int = 110) -> Path:
     return path
 
 
+def _steps_axis(ax) -> None:
+    """Env-step axis ticks as 50k, 1.2M."""
+    from matplotlib.ticker import FuncFormatter
+
+    def f(x, _pos):
+        if abs(x) >= 1e6:
+            return f"{x / 1e6:g}M"
+        if abs(x) >= 1e3:
+            return f"{x / 1e3:g}k"
+        return f"{x:g}"
+
+    ax.xaxis.set_major_formatter(FuncFormatter(f))
+
+
 def band(curves: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Curves ``(x_i, y_i)`` of several seeds on their common x: ``(x, mean, min, max)`` per x
     over the seeds that logged that x (the figures draw the seed range; intervals are in the
@@ -102,6 +116,7 @@ def fig7(
     for i, (name, v) in enumerate(references.items()):
         a.axhline(v / div, ls=styles[i % len(styles)], color="k" if "oracle" in name else "0.5", lw=1, label=name)
     a.set_xlabel("env-steps")
+    _steps_axis(a)
     a.set_ylabel(f"Σ_k R̄(k) on the paper scenario [{uname}]")
     a.set_title("(a) convergence (deterministic policy, exact OI)", fontsize=10)
     a.legend(fontsize=7)
@@ -119,6 +134,7 @@ def fig7(
     c = ax[1, 0]
     _plot_band(c, reward, "mean reward per env-step", color="tab:purple")
     c.set_xlabel("env-steps")
+    _steps_axis(c)
     c.set_ylabel("reward (R̄(k) / SU scale − penalties)")
     c.set_title("(c) training reward")
     c.legend(fontsize=7)
@@ -126,6 +142,7 @@ def fig7(
     for name, curves in losses.items():
         _plot_band(d, curves, name)
     d.set_xlabel("env-steps")
+    _steps_axis(d)
     d.set_ylabel("loss")
     d.set_yscale("symlog", linthresh=1e-2)
     d.set_title("(d) SAC losses")

@@ -558,6 +558,11 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
         wandb_dir = log_wandb(out, "paper-eval", {"command": command, "env": base.to_dict(), "scenarios": list(scen.seeds)},
                               flat, {"methods": (["method", "assignment", "paper_bps", "mean_bps", "lo_bps", "hi_bps", "n"], rows)},
                               {k: str(v) for k, v in figs.items()})
+    if wandb_dir:
+        try:
+            wandb_dir = str(Path(wandb_dir).resolve().relative_to(Path.cwd().resolve()))
+        except ValueError:
+            pass
     data["wandb_dir"] = wandb_dir
     (out / "paper_eval.json").write_text(json.dumps(data, indent=1, default=float))
     md = render_markdown(data, labels, unit, figs, out)
@@ -629,7 +634,7 @@ def render_markdown(data: Mapping, labels: Mapping[str, str], unit: tuple[float,
         "", "## Fig. 7: training and assignment time", "",
         f"![fig7]({rel(figs['fig7'])})", "",
         "(a) Σ_k R̄(k) of the deterministic policy on the paper scenario at each training evaluation "
-        "(train/sac.py's evaluator, exact assignment), mean and 95 % band over training seeds, against this run's "
+        "(train/sac.py's evaluator, exact assignment), mean and range over training seeds, against this run's "
         "oracle, OU-SI oracle and SU-OI; (b) assignment time per slot vs elements, "
         f"{data['assignment_time']['source']}; (c) mean training reward per env-step; (d) SAC losses.",
         "", "## Fig. 8: trajectories for path-loss exponent pairs", "",
