@@ -6,6 +6,7 @@ A controller maps the state of a :class:`marl_irs.sim.Simulator` to UAV actions
 episode through any of them and returns the per-slot ``R̄(k)``; :class:`ControllerPolicy`
 makes a controller a TorchRL policy (``env.rollout(H, ControllerPolicy(ctrl, env))``).
 
+* :class:`RandomController` -- the random policy (uniform actions, its own seed).
 * :class:`StaticController` -- the paper's SU: hover midway between the BS and the (first)
   track at 100 m (flies there first if it starts elsewhere, as in random layouts).
 * :class:`GreedyController` -- one-step lookahead: the move (27 directions at full speed,
@@ -49,6 +50,7 @@ __all__ = [
     "Grid",
     "OracleController",
     "OraclePlan",
+    "RandomController",
     "RolloutResult",
     "StaticController",
     "make_grid",
@@ -122,6 +124,22 @@ class StaticController(Controller):
         scale = torch.where(n > step, step / n.clamp_min(1e-12), torch.ones_like(n))
         a = d * scale / step
         return torch.where(n < 1e-6, torch.zeros_like(a), a)
+
+
+# ----------------------------------------------------------------------------------------
+# random policy
+# ----------------------------------------------------------------------------------------
+class RandomController(Controller):
+    """The random policy: actions uniform in ``[-1, 1]^3`` per UAV and slot, from its own seed."""
+
+    name = "random"
+
+    def __init__(self, seed: int = 0) -> None:
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def act(self, sim: Simulator) -> Tensor:
+        a = torch.rand(sim.batch_size, sim.n_uav, 3, generator=self.generator, dtype=torch.float64) * 2 - 1
+        return a.to(device=sim.device, dtype=sim.dtype)
 
 
 # ----------------------------------------------------------------------------------------

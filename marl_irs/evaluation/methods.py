@@ -44,7 +44,13 @@ import torch
 from torch import Tensor
 
 from marl_irs.config import EnvConfig
-from marl_irs.controllers import Controller, StaticController, plan_oracle, rollout
+from marl_irs.controllers import (
+    Controller,
+    RandomController,
+    StaticController,
+    plan_oracle,
+    rollout,
+)
 from marl_irs.scenario import default_schedule
 from marl_irs.sim import Simulator
 
@@ -207,17 +213,6 @@ class TrajectorySet:
     seconds: dict[str, float] = field(default_factory=dict)
 
 
-class _RandomActions(Controller):
-    name = "random"
-
-    def __init__(self, seed: int) -> None:
-        self.generator = torch.Generator().manual_seed(int(seed))
-
-    def act(self, sim: Simulator) -> Tensor:
-        a = torch.rand(sim.batch_size, sim.n_uav, 3, generator=self.generator, dtype=torch.float64) * 2 - 1
-        return a.to(device=sim.device, dtype=sim.dtype)
-
-
 def _positions_of(sim: Simulator, controller: Controller, seed: int) -> np.ndarray:
     res = rollout(sim, controller, seed=seed)
     return res.positions[:, 0].double().cpu().numpy()  # [K+1, U, 3]
@@ -283,7 +278,7 @@ def build_trajectories(
                     row.append(_positions_of(sim, StaticController(), s))
                 elif kind == "random":
                     sim = Simulator(scenarios.config(cfg, s).replace(assignment="fast"), 1, seed=s)
-                    row.append(_positions_of(sim, _RandomActions(seed=SCORE_SEED_OFFSET + s), s))
+                    row.append(_positions_of(sim, RandomController(seed=SCORE_SEED_OFFSET + s), s))
                 elif kind.startswith("oracle:"):
                     sim = Simulator(scenarios.config(pcfg, s), 1, seed=s)
                     sim.reset(seed=s)

@@ -96,10 +96,15 @@ def _objective(cfg: EnvConfig, controller, seed: int = 0) -> tuple[float, list[f
 
 def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
     """Measure one sweep point into ``out/point.json`` (see the module docstring)."""
-    from marl_irs.controllers import GreedyController, OracleController, StaticController
+    from marl_irs.controllers import (
+        GreedyController,
+        OracleController,
+        RandomController,
+        StaticController,
+    )
     from marl_irs.evaluation.timing import assignment_times, env_steps_per_s
     from marl_irs.training import load_policy
-    from marl_irs.training.evaluation import PolicyController, RandomController
+    from marl_irs.training.evaluation import PolicyController
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -24,6 +24,7 @@ from marl_irs.config import EnvConfig
 from marl_irs.controllers import (
     Controller,
     OracleController,
+    RandomController,
     RolloutResult,
     StaticController,
     rollout,
@@ -49,19 +50,6 @@ class PolicyController(Controller):
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             self.actor(td)
         return td.get(("uav", "action")).to(sim.dtype)
-
-
-class RandomController(Controller):
-    """The random policy: actions uniform in ``[-1, 1]^3`` per UAV and slot, from its own seed."""
-
-    name = "random"
-
-    def __init__(self, seed: int = 0) -> None:
-        self.generator = torch.Generator().manual_seed(int(seed))
-
-    def act(self, sim: Simulator) -> Tensor:
-        a = torch.rand(sim.batch_size, sim.n_uav, 3, generator=self.generator, dtype=torch.float64) * 2 - 1
-        return a.to(device=sim.device, dtype=sim.dtype)
 
 
 def eval_config(cfg: EnvConfig, ev: EvalConfig, layout: str) -> EnvConfig:
