@@ -46,18 +46,24 @@ def _timed(fn, min_s: float, max_steps: int, warmup: int = 2) -> tuple[float, in
     return (time.perf_counter() - t0) / n, n
 
 
-def bench_batched(b: int, n_uav: int, method: str, far_field: bool, min_s: float, max_steps: int) -> dict:
-    env = IRSUAVBatchedEnv(b, n_uav=n_uav, assignment=method, channel={"far_field": far_field}, seed=0)
-    g = torch.Generator().manual_seed(0)
-    acts = torch.rand(8, b, n_uav, 3, generator=g) * 2 - 1
+def _torchrl_stepper(env, actions: torch.Tensor):
+    """A no-argument step of a TorchRL env cycling through ``actions`` (auto-reset)."""
     state = {"td": env.reset(), "i": 0}
 
     def step():
         td = state["td"]
-        td.set(("uav", "action"), acts[state["i"] % 8])
+        td.set(("uav", "action"), actions[state["i"] % len(actions)])
         state["i"] += 1
         _, state["td"] = env.step_and_maybe_reset(td)
 
+    return step
+
+
+def bench_batched(b: int, n_uav: int, method: str, far_field: bool, min_s: float, max_steps: int) -> dict:
+    env = IRSUAVBatchedEnv(b, n_uav=n_uav, assignment=method, channel={"far_field": far_field}, seed=0)
+    g = torch.Generator().manual_seed(0)
+    acts = torch.rand(8, b, n_uav, 3, generator=g) * 2 - 1
+    step = _torchrl_stepper(env, acts)
     dt, n = _timed(step, min_s, max_steps, warmup=1 if method == "exact" else 2)
     return {"front_end": "IRSUAVBatchedEnv", "B": b, "U": n_uav, "assignment": method, "far_field": far_field,
             "ms_per_step": dt * 1e3, "env_steps_per_s": b / dt, "steps_timed": n}
@@ -71,14 +77,7 @@ def bench_parallel(n_uav: int, method: str, wrapped: bool, min_s: float, max_ste
         from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
         w = PettingZooWrapper(env, categorical_actions=False, use_mask=False, seed=0)
-        ta = torch.from_numpy(acts)
-        state = {"td": w.reset(), "i": 0}
-
-        def step():
-            td = state["td"]
-            td.set(("uav", "action"), ta[state["i"] % 8])
-            state["i"] += 1
-            _, state["td"] = w.step_and_maybe_reset(td)
+        step = _torchrl_stepper(w, torch.from_numpy(acts))
     else:
         env.reset(seed=0)
         agents = env.possible_agents
