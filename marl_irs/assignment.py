@@ -30,8 +30,14 @@ One entry point, :func:`solve`, with four methods:
 
 ``"fast"``
     Batched torch heuristic (``[B, N, M]`` in, tensors on the same device out) for training
-    environments: a count-aware sequential greedy plus improving moves, with a cheap per-instance
-    valid bound (counting bound on per-train maxima and a Lagrangian bound), so its gap is known.
+    environments, with a cheap per-instance valid bound (counting bound on per-train maxima,
+    a Lagrangian bound), so its gap is known. First the *class-count* solution, with no loop
+    over elements: the elements of one IRS have nearly identical weight vectors, so they are
+    one class whose optimal counts per train follow from the mean weights in closed form
+    (water-filling plus at most ``M`` unit steps; exactly optimal for identical elements,
+    within the weight spread otherwise), realised as contiguous blocks. Instances of several
+    classes (several UAVs, unstructured weights) that stay far from their bound are refined by a
+    sequential greedy over elements, improving moves and price-based (LP-dual) assignments.
 
 ``"equal"``
     The paper's OU-SI / static scheme: a fixed equal split, element ``n`` to train
@@ -90,8 +96,13 @@ _CPSAT_SCALE = float(2**40)
 FAST_IMPROVE_ROUNDS = 0
 #: ``fast`` works on chunks of this many instances (cache-sized working set).
 FAST_CHUNK = 8192
-#: ``fast`` instances whose greedy gap exceeds this also get price-based assignments.
+#: ``fast`` instances whose class-count (then greedy) gap exceeds this are refined further.
 FAST_REFINE_GAP = 5e-3
+#: ``fast``: consecutive elements whose total weights differ by less than this (relative) are
+#: one class (the elements of one IRS differ by ~1e-3 in the far field; UAVs by far more).
+FAST_CLASS_RTOL = 0.05
+#: ``fast``: at most this many classes per instance (weights with more go to the refinement).
+FAST_MAX_CLASSES = 16
 
 
 class AssignmentNotProvenWarning(RuntimeWarning):
@@ -618,34 +629,169 @@ def _solve_exact_one(
 # ----------------------------------------------------------------------------------------
 # fast method (batched torch)
 # ----------------------------------------------------------------------------------------
+def _count_split(h: Tensor, n: int) -> Tensor:
+    """Integer counts ``k [..., M]`` with ``sum_m k_m = n`` maximising ``min_m k_m h_m`` for
+    per-element weights ``h [..., M] > 0`` (identical elements): from the feasible level
+    ``z0 = (n - M) / sum_m(1/h_m)`` (``sum_m ceil(z0/h_m) <= n``), the remaining ``<= M``
+    elements one at a time to the worst train, which is optimal for this max-min."""
+    m = h.shape[-1]
+    inv = 1.0 / h
+    z0 = (n - m) / inv.sum(-1, keepdim=True)
+    k = torch.ceil(z0 * inv * (1 - 1e-12)).clamp(0, n)
+    for _ in range(m + 1):
+        left = n - k.sum(-1, keepdim=True)
+        j = (k * h).argmin(-1, keepdim=True)
+        k.scatter_add_(-1, j, (left > 0).to(k.dtype))
+    return k
+
+
+def _bound_finish(bound: Tensor, pos: Tensor, served_min: Tensor, n: int, m: int) -> Tensor:
+    """Inflate a float-computed bound for rounding, 0 where some train has no weight, and never
+    below the objective reached (``served_min``, which is itself valid: it is attained)."""
+    bound = bound * (1.0 + 4.0 * (n + m) * torch.finfo(bound.dtype).eps)
+    bound = torch.where(pos, bound, torch.zeros_like(bound))
+    return torch.maximum(bound, served_min)
+
+
 def _fast_bound(wt: Tensor, served_min: Tensor) -> Tensor:
     """Per-instance valid bound ``[B]`` for ``wt = [N, M, B]``: the min of the counting bound on
-    per-train maxima ``h_m`` (largest ``Z`` with ``sum_m ceil(Z / h_m) <= N``), the Lagrangian
-    bound with ``lam ~ 1/h`` and ``min_m sum_n w``; inflated for the dtype's rounding."""
+    per-train maxima ``h_m`` (:func:`_count_split` of ``h``: the optimum if every element had
+    the per-train maxima), the Lagrangian bound with ``lam ~ 1/h`` and ``min_m sum_n w``;
+    inflated for the dtype's rounding."""
     n, m, b = wt.shape
     h = wt.amax(0)  # [M, B]
     pos = (h > 0).all(0)
     hs = torch.where(h > 0, h, torch.ones_like(h))
     inv_h = 1.0 / hs
-    # counting bound: from the feasible z0 = (N - M) / sum(1/h) (sum_m ceil(z0/h_m) <= N), add
-    # the remaining elements one at a time to the worst train: optimal for max-min k_m h_m
-    z0 = (n - m) / inv_h.sum(0)
-    k = torch.ceil(z0 * inv_h * (1 - 1e-12)).clamp(0, n)
-    for _ in range(m + 1):
-        left = n - k.sum(0)
-        j = (k * hs).min(0, keepdim=True).indices
-        k.scatter_add_(0, j, (left > 0).to(k.dtype).unsqueeze(0))
-    cnt = (k * hs).amin(0)
+    cnt = (_count_split(hs.T, n) * hs.T).amin(-1)
     lam = inv_h / inv_h.sum(0)
     acc = wt[:, 0] * lam[0]
     for j in range(1, m):
         acc = torch.maximum(acc, wt[:, j] * lam[j])
     lag = acc.sum(0)
     tot = wt.sum(0).amin(0)
-    bound = torch.minimum(torch.minimum(cnt, lag), tot)
-    bound = bound * (1.0 + 4.0 * (n + m) * torch.finfo(wt.dtype).eps)
-    bound = torch.where(pos, bound, torch.zeros_like(bound))
-    return torch.maximum(bound, served_min)
+    return _bound_finish(torch.minimum(torch.minimum(cnt, lag), tot), pos, served_min, n, m)
+
+
+def _extremes_over_elements(w: Tensor) -> tuple[Tensor, Tensor]:
+    """``(w.amax(1), w.amin(1))`` for ``[B, N, M]``: by pairwise halving on large inputs (a
+    reduction over the middle dimension is several times slower on CPU than elementwise ops)."""
+    if w.numel() < 1 << 16:
+        return w.amax(1), w.amin(1)
+    out = []
+    for op in (torch.maximum, torch.minimum):
+        x = w
+        while x.shape[1] > 1:
+            h = x.shape[1] // 2
+            y = op(x[:, :h], x[:, h : 2 * h])
+            x = torch.cat([y, x[:, 2 * h :]], 1) if x.shape[1] % 2 else y
+        out.append(x[:, 0])
+    return out[0], out[1]
+
+
+def _fill_class(served: Tensor, h: Tensor, cnt: Tensor) -> Tensor:
+    """Integer counts ``k [B, M]`` (``sum_m k_m = cnt``) of one class of ``cnt [B]`` identical
+    elements with weights ``h [B, M] > 0`` that maximise ``min_m (served_m + k_m h_m)``.
+
+    Like :func:`_count_split`, with the trains' starting levels ``served``: the water level
+    ``L`` that ``cnt - M`` elements reach (``L = min_j L_j`` over the trains sorted by
+    ``served``, ``L_j`` solving ``sum_{i <= j} (L - served_i) / h_i = cnt - M``) is feasible
+    with ``k_m = ceil((L - served_m)^+ / h_m)``, which no optimum undercuts; the remaining
+    ``<= M`` elements then go one at a time to the worst train (optimal for this max-min).
+    """
+    m = h.shape[-1]
+    eps = torch.finfo(h.dtype).eps
+    order = served.argsort(-1)
+    s_sorted = served.gather(-1, order)
+    inv = (1.0 / h).gather(-1, order)
+    c = cnt.unsqueeze(-1).to(h.dtype)
+    lev = (((c - m).clamp_min(0.0) + (s_sorted * inv).cumsum(-1)) / inv.cumsum(-1)).amin(-1, keepdim=True)
+    x = torch.nan_to_num(((lev - served) / h).clamp_min(0.0), nan=0.0, posinf=0.0)
+    k = torch.minimum(torch.ceil(x * (1.0 - 16.0 * eps)), c)
+    for _ in range(m):
+        left = c - k.sum(-1, keepdim=True)
+        j = (served + k * h).argmin(-1, keepdim=True)
+        k.scatter_add_(-1, j, (left > 0).to(k.dtype))
+    # float rounding (or trains without weight) can leave the sum off by a little: the rest to
+    # the worst train, an overshoot from the largest count
+    diff = c - k.sum(-1, keepdim=True)
+    k.scatter_add_(-1, (served + k * h).argmin(-1, keepdim=True), diff.clamp_min(0.0))
+    k.scatter_add_(-1, k.argmax(-1, keepdim=True), diff.clamp_max(0.0))
+    return k
+
+
+def _blocks_to_trains(kk: Tensor, n: int) -> Tensor:
+    """``train_of [B, N]`` from counts ``kk [B, G, M]`` realised as contiguous blocks: class
+    ``g`` (elements in index order after classes ``< g``) gives its first ``kk[g, 0]`` elements
+    to train 0, the next ``kk[g, 1]`` to train 1, ... A cumulative sum of +1 markers at the
+    block ends (and a reset to train 0 at each class start), so no per-element loop or gather."""
+    b, g, m = kk.shape
+    marks = torch.zeros(b, n + 1, dtype=torch.int8, device=kk.device)
+    if m > 1:
+        size = kk.sum(-1)  # [B, G]
+        start = size.cumsum(-1) - size
+        ends = (start.unsqueeze(-1) + kk[..., :-1].cumsum(-1)).reshape(b, -1)
+        marks.scatter_add_(1, ends, torch.ones_like(ends, dtype=torch.int8))
+        if g > 1:
+            st = start[:, 1:]
+            marks.scatter_add_(1, st, torch.full_like(st, -(m - 1), dtype=torch.int8))
+    return marks[:, :n].cumsum(1, dtype=torch.int64)
+
+
+def _fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """The class-count solution for ``w = [B, N, M]``, with no loop over elements.
+
+    The elements of one IRS carry nearly identical weight vectors (far field). An instance
+    whose weights for every train lie within ``FAST_CLASS_RTOL`` (relative) of each other is one
+    class; otherwise consecutive elements whose totals ``sum_m w[n, m]`` differ by less than
+    that form a class
+    (one class per UAV in the simulator's element order; at most ``FAST_MAX_CLASSES``, the
+    rest merged into the last). Class by class, the counts per train
+    maximise the worst train with the class's mean weights (:func:`_fill_class`, an exact
+    water-filling for one class), and each class's counts are realised as contiguous index
+    blocks. Returns ``train_of [B, N]``, objective ``[B]``, a valid bound ``[B]`` (counting
+    bound on the per-train maxima, ``min_m sum_n w``), served ``[B, M]`` and whether the
+    instance is one class ``[B]``. The gap is within
+    the spread of the weights inside a class, so it is small exactly where the class model
+    holds; :func:`_fast_chunk` refines the other instances.
+    """
+    b, n, m = w.shape
+    dt, dev = w.dtype, w.device
+    tiny = torch.finfo(dt).tiny
+    hmax, hmin = _extremes_over_elements(w)
+    one_class = (hmax <= hmin * (1.0 + FAST_CLASS_RTOL)).all(-1)  # every element alike: one IRS
+    g = 1
+    if not bool(one_class.all()):
+        rs = (w.reshape(b * n, m) @ torch.ones(m, 1, dtype=dt, device=dev)).view(b, n)  # sum_m w
+        jump = (rs[:, 1:] - rs[:, :-1]).abs() > FAST_CLASS_RTOL * torch.maximum(rs[:, 1:], rs[:, :-1])
+        seg = torch.zeros(b, n, dtype=torch.long, device=dev)
+        seg[:, 1:] = jump.cumsum(-1).clamp_max(FAST_MAX_CLASSES - 1)
+        seg[one_class] = 0
+        g = int(seg[:, -1].max()) + 1
+    if g == 1:
+        csum = w.sum(1).unsqueeze(1)  # [B, 1, M]
+        ccnt = torch.full((b, 1), float(n), dtype=dt, device=dev)
+    else:
+        csum = torch.zeros(b, g, m, dtype=dt, device=dev).scatter_add_(1, seg.unsqueeze(-1).expand(b, n, m), w)
+        ccnt = torch.zeros(b, g, dtype=dt, device=dev).scatter_add_(1, seg, torch.ones(b, n, dtype=dt, device=dev))
+    hmean = (csum / ccnt.clamp_min(1.0).unsqueeze(-1)).clamp_min(tiny)
+    acc = torch.zeros(b, m, dtype=dt, device=dev)
+    ks = []
+    for j in range(g):
+        k = _fill_class(acc, hmean[:, j], ccnt[:, j])
+        acc = acc + k * hmean[:, j]
+        ks.append(k)
+    kk = torch.stack(ks, 1).long()  # [B, G, M], each class's row sums to its size
+    t = _blocks_to_trains(kk, n)
+    own = w.gather(2, t.unsqueeze(-1)).squeeze(-1)
+    served = torch.zeros(b, m, dtype=dt, device=dev).scatter_add_(1, t, own)
+    zmin = served.amin(-1)
+    pos = (hmax > 0).all(-1)
+    hs = torch.where(hmax > 0, hmax, torch.ones_like(hmax))
+    cnt = (_count_split(hs, n) * hs).amin(-1)
+    tot = csum.sum(1).amin(-1)
+    bound = _bound_finish(torch.minimum(cnt, tot), pos, zmin, n, m)
+    return t, zmin, bound, served, one_class
 
 
 def _fast_batched(wt: Tensor, improve_rounds: int = 0, start: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
@@ -843,30 +989,55 @@ def _solve_exact(w, is_torch, batched, rel_gap, time_limit_s, seed, t0) -> Assig
 
 
 def _fast_chunk(wb: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """``fast`` on one chunk ``[B, N, M]``: train_of ``[B, N]``, objective, bound, served."""
+    """``fast`` on one chunk ``[B, N, M]``: train_of ``[B, N]``, objective, bound, served.
+
+    Every instance first gets the class-count solution (:func:`_fast_counts`, a few batched
+    passes). Instances of one class (one IRS: the solution is within the elements' weight
+    spread of the optimum, which the bound's looseness hides) keep it; instances of several
+    classes it leaves more than ``FAST_REFINE_GAP`` below their bound (several UAVs, random
+    weights) go on to :func:`_fast_refine`.
+    """
+    t, zmin, bound, served, one_class = _fast_counts(wb)
+    weak = torch.nonzero((zmin < bound * (1.0 - FAST_REFINE_GAP)) & ~one_class).squeeze(1)
+    if weak.numel():
+        tw, zw, bw, sw = _fast_refine(wb.index_select(0, weak), t.index_select(0, weak))
+        better = zw > zmin[weak]
+        keep = weak[better]
+        t[keep] = tw[better]
+        zmin[keep] = zw[better]
+        served[keep] = sw[better]
+        bound[weak] = torch.maximum(torch.minimum(bound[weak], bw), zmin[weak])
+    return t, zmin, bound, served
+
+
+def _fast_refine(wb: Tensor, start: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Better assignments for ``wb [B, N, M]`` whose class-count solution ``start [B, N]`` is
+    far from its bound: the better of the sequential greedy over elements and ``start``
+    followed by improving moves (:func:`_fast_batched`), the Lagrangian bound, and where that
+    is still ``FAST_REFINE_GAP`` off, price-based assignments with improving moves too."""
     bsz, n, m = wb.shape
     wnmb = wb.reshape(bsz, n * m).T.contiguous().view(n, m, bsz)  # [N, M, B]: batch innermost
     t, zmin, served = _fast_batched(wnmb, FAST_IMPROVE_ROUNDS)
+    candidates = [_fast_batched(wnmb, 4 * m, start=start.T.contiguous())]
     bound = _fast_bound(wnmb, zmin)
-    # instances the greedy leaves far from their bound (weights that differ between elements):
-    # price-based assignments, then improving moves
     hard = torch.nonzero(zmin < bound * (1.0 - FAST_REFINE_GAP)).squeeze(1)
     if hard.numel():
-        sub = wnmb.index_select(2, hard)
-        tp, zp, bp = _fast_price(sub)
-        tp, zp, sp = _fast_batched(sub, 4 * m, start=tp)
-        better = zp > zmin[hard]
-        keep = hard[better]
-        t[:, keep] = tp[:, better]
-        zmin[keep] = zp[better]
-        served[:, keep] = sp[:, better]
-        bound[hard] = torch.maximum(torch.minimum(bound[hard], bp), zmin[hard])
-    return t.T, zmin, bound, served.T
+        tp, zp, bp = _fast_price(wnmb.index_select(2, hard))
+        bound[hard] = torch.minimum(bound[hard], bp)
+        full = t.clone()
+        full[:, hard] = tp
+        candidates.append(_fast_batched(wnmb, 4 * m, start=full))
+    for tc, zc, sc in candidates:
+        better = zc > zmin
+        t = torch.where(better.unsqueeze(0), tc, t)
+        zmin = torch.where(better, zc, zmin)
+        served = torch.where(better.unsqueeze(0), sc, served)
+    return t.T, zmin, torch.maximum(bound, zmin), served.T
 
 
 def _solve_fast(w, is_torch, batched, t0) -> Assignment:
     wt = w if is_torch else torch.from_numpy(np.asarray(w, dtype=np.float64))
-    wb = wt if batched else wt.unsqueeze(0)
+    wb = (wt if batched else wt.unsqueeze(0)).contiguous()  # e.g. far-field weights are expanded views
     with torch.no_grad():
         parts = [_fast_chunk(wb[i : i + FAST_CHUNK]) for i in range(0, wb.shape[0], FAST_CHUNK)]
         if len(parts) == 1:

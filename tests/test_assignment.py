@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -282,3 +283,79 @@ def test_incomplete_status_when_search_stages_are_exhausted(monkeypatch):
         r = A.solve(w, time_limit_s=5.0)
     assert r.status == "incomplete" and not r.optimal
     assert r.bound > r.objective and r.wall_time_s < 5.0
+
+
+def _best_counts(served: np.ndarray, h: np.ndarray, c: int) -> float:
+    """max over integer k >= 0 with sum k = c of min_m (served_m + k_m h_m), by enumeration."""
+    m = len(h)
+    best = -1.0
+    for k in itertools.product(range(c + 1), repeat=m):
+        if sum(k) == c:
+            best = max(best, float(min(served + np.array(k) * h)))
+    return best
+
+
+def test_fill_class_is_optimal_for_identical_elements():
+    """The closed-form class split (water level + unit steps) equals enumeration of the counts,
+    with and without starting levels, including trains that are far ahead or have tiny weights."""
+    rng = np.random.default_rng(3)
+    cases = []
+    for _ in range(60):
+        m = int(rng.integers(1, 4))
+        c = int(rng.integers(0, 9))
+        h = rng.random(m) * 10 ** rng.uniform(-3, 1, m) + 1e-6
+        served = np.zeros(m) if rng.random() < 0.4 else rng.random(m) * 5 * rng.random()
+        cases.append((served, h, c))
+    for served, h, c in cases:
+        for dtype in (torch.float64, torch.float32):
+            s_t = torch.tensor(served, dtype=dtype)[None]
+            h_t = torch.tensor(h, dtype=dtype)[None]
+            k = A._fill_class(s_t, h_t, torch.tensor([float(c)], dtype=dtype))
+            assert k.sum().item() == c and (k >= 0).all()
+            got = float((s_t + k * h_t).min())
+            assert got == pytest.approx(_best_counts(served, h, c), rel=1e-5), (served, h, c, k)
+
+
+def test_blocks_to_trains_realises_counts():
+    kk = torch.tensor([[[2, 0, 1], [1, 3, 0]], [[0, 0, 3], [4, 0, 0]]])  # [B=2, G=2, M=3]
+    t = A._blocks_to_trains(kk, 7)
+    assert t.tolist() == [[0, 0, 2, 0, 1, 1, 1], [2, 2, 2, 0, 0, 0, 0]]
+
+
+def test_fast_is_optimal_on_identical_elements_and_expanded_input():
+    """One class of identical elements (the far field): the class-count solution is the
+    optimum (the exact solver's, proven), also for a stride-0 expanded tensor."""
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        n, m = int(rng.integers(4, 60)), int(rng.integers(2, 6))
+        row = torch.from_numpy(rng.random(m) * 10 ** rng.uniform(-1, 1, m) + 0.01)
+        w = row.view(1, 1, m).expand(3, n, m)  # stride 0 over elements
+        f = A.solve(w, "fast")
+        r = A.solve(w[0].numpy())
+        assert r.optimal
+        assert torch.allclose(f.objective, torch.full((3,), r.objective, dtype=torch.float64), rtol=1e-12)
+        assert bool(f.optimal.all())
+
+
+@pytest.mark.parametrize("n_uav", [2, 3])
+def test_fast_on_several_uavs(n_uav):
+    """Several IRS (one class each, 25 elements): the fast solution is valid, never above the
+    proven optimum, its bound never below it, and at least as good as the sequential greedy
+    over elements that its refinement starts from. (Quality here is modest, 70-100 % of the
+    optimum at 25 elements per UAV: docs/results_assignment.md.)"""
+    ratios = []
+    for seed in range(6):
+        w = paper_weights(4, 5, 100 + seed, n_uav=n_uav)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", A.AssignmentNotProvenWarning)
+            r = A.solve(w, rel_gap=1e-3, time_limit_s=1.0)  # optimum in [r.objective, r.bound]
+        wt = torch.from_numpy(w)
+        f = A.solve(wt, "fast")
+        assert float(f.objective) <= r.bound * (1 + 1e-12)
+        assert float(f.bound) >= r.objective * (1 - 1e-12)
+        _, z_greedy, _ = A._fast_batched(wt.unsqueeze(-1).contiguous())
+        assert float(f.objective) >= float(z_greedy[0]) * (1 - 1e-12)
+        served = served_weight(wt, f.train_of)
+        assert float(served.min()) == pytest.approx(float(f.objective), rel=1e-12)
+        ratios.append(float(f.objective) / r.objective)
+    assert np.median(ratios) >= 0.9, ratios
