@@ -49,7 +49,8 @@ eval:
   scenario_seed: 2024     # seed of the held-out scenarios (disjoint from training seeds)
   assignment: exact       # assignment used in evaluation: exact (CP-SAT) | fast | equal | random
   rel_gap: 1.0e-3         # exact: certified relative optimality gap accepted in evaluation
-  time_limit_s: 1.0       # exact: wall-clock limit per slot instance (best assignment found is used)
+  time_limit_s: 0.2       # exact: wall-clock limit per slot instance; the best assignment found is used. 1 UAV
+                          # proves in ~1 ms; several UAVs often need CP-SAT past it (then within ~1 % of the bound)
   oracle: true            # DP oracle on the paper scenario (1 UAV) for the optimality gap
   figure: true            # trajectory figure at each evaluation (PNG + wandb/tensorboard image)
 

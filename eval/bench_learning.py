@@ -109,8 +109,10 @@ def main() -> None:
         "## Learning benchmark (issue 5)",
         "",
         f"Command: `{cmd.strip()}`  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch threads per run {args.threads}; "
-        f"date {dt.date.today().isoformat()}.",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch threads per run {args.threads}, "
+        f"{args.jobs} run(s) at a time; 1-minute load average at the end {os.getloadavg()[0]:.1f}; "
+        f"date {dt.date.today().isoformat()}. Wall time is each run's own training wall time "
+        "(`eval/wall_s`), evaluations included.",
         "",
         "![learning curve](figures/learning_curve.png)",
         "",

@@ -103,7 +103,7 @@ class EvalConfig:
     scenario_seed: int = 2024  #: seed of the held-out scenarios (never used for training)
     assignment: str = "exact"  #: assignment method during evaluation
     rel_gap: float = 1e-3  #: exact solver: certified relative gap accepted during evaluation
-    time_limit_s: float = 1.0  #: exact solver: limit per instance during evaluation (best found is used)
+    time_limit_s: float = 0.2  #: exact solver: limit per instance during evaluation (best found is used)
     oracle: bool = True  #: compute the DP oracle on the paper scenario (1 UAV) for the gap
     figure: bool = True  #: trajectory figure at each evaluation
 
