@@ -172,11 +172,13 @@ def _check_weights(weights: Any, batched_ok: bool) -> tuple[Any, bool, bool]:
         finite = nonneg = True
         if w.numel():
             # one cheap pass each: a sum of non-negative finite values is finite unless it
-            # overflows; only then (or on failure) run the elementwise checks
-            lo = w.amin()
-            if not (bool(lo >= 0) and bool(torch.isfinite(w.sum()))):
-                finite = bool(torch.isfinite(w).all())
-                nonneg = bool((w[~torch.isnan(w)] >= 0).all())
+            # overflows; only then (or on failure) run the elementwise checks. Elements that
+            # share memory (stride 0: far-field weights) are checked once.
+            probe = w[..., :1, :] if w.dim() >= 2 and w.stride(-2) == 0 else w
+            lo = probe.amin()
+            if not (bool(lo >= 0) and bool(torch.isfinite(probe.sum()))):
+                finite = bool(torch.isfinite(probe).all())
+                nonneg = bool((probe[~torch.isnan(probe)] >= 0).all())
     else:
         try:
             w = np.asarray(weights, dtype=np.float64)
@@ -988,6 +990,20 @@ def _solve_exact(w, is_torch, batched, rel_gap, time_limit_s, seed, t0) -> Assig
     return _pack(ts, obj, bnd, opt, served, wall, "exact", status, info, w, is_torch, batched)
 
 
+def _fast_identical(h: Tensor, n: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """``fast`` for ``n`` identical elements per instance with weights ``h [B, M]`` (weights
+    that are an expanded view over the elements, as the far-field channel returns): the count
+    split :func:`_fill_class` is the optimum, its value the bound, with no per-element pass."""
+    b, m = h.shape
+    cnt = torch.full((b,), float(n), dtype=h.dtype, device=h.device)
+    k = _fill_class(torch.zeros_like(h), h.clamp_min(torch.finfo(h.dtype).tiny), cnt)
+    served = k * h
+    zmin = served.amin(-1)
+    # min_m k_m h_m is the optimum in exact arithmetic; the products are rounded once
+    bound = zmin * (1.0 + 2.0 * torch.finfo(h.dtype).eps)
+    return _blocks_to_trains(k.long().unsqueeze(1), n), zmin, bound, served
+
+
 def _fast_chunk(wb: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """``fast`` on one chunk ``[B, N, M]``: train_of ``[B, N]``, objective, bound, served.
 
@@ -1037,9 +1053,13 @@ def _fast_refine(wb: Tensor, start: Tensor) -> tuple[Tensor, Tensor, Tensor, Ten
 
 def _solve_fast(w, is_torch, batched, t0) -> Assignment:
     wt = w if is_torch else torch.from_numpy(np.asarray(w, dtype=np.float64))
-    wb = (wt if batched else wt.unsqueeze(0)).contiguous()  # e.g. far-field weights are expanded views
+    wb = wt if batched else wt.unsqueeze(0)
     with torch.no_grad():
-        parts = [_fast_chunk(wb[i : i + FAST_CHUNK]) for i in range(0, wb.shape[0], FAST_CHUNK)]
+        if wb.shape[1] > 1 and wb.stride(1) == 0:  # identical elements (an expanded view: far field)
+            parts = [_fast_identical(wb[:, 0], wb.shape[1])]
+        else:
+            wb = wb.contiguous()
+            parts = [_fast_chunk(wb[i : i + FAST_CHUNK]) for i in range(0, wb.shape[0], FAST_CHUNK)]
         if len(parts) == 1:
             t, zmin, bound, served = parts[0]
         else:

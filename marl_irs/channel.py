@@ -520,6 +520,9 @@ def element_weights(
 
     Returns:
         ``[..., U*N, M]`` in the dtype of the inputs, finite, differentiable in the positions.
+        With ``params.far_field`` and one UAV it is a broadcast view (stride 0 over the
+        elements, which share one value; ``clone()`` before writing into it), which
+        :func:`marl_irs.assignment.solve` recognises and solves without a per-element pass.
     """
     if model not in RATE_MODELS:
         raise ValueError(f"model = {model!r} is not allowed: choose one of {list(RATE_MODELS)}")

@@ -335,6 +335,14 @@ def test_fast_is_optimal_on_identical_elements_and_expanded_input():
         assert r.optimal
         assert torch.allclose(f.objective, torch.full((3,), r.objective, dtype=torch.float64), rtol=1e-12)
         assert bool(f.optimal.all())
+        assert torch.equal(f.train_of, A.solve(w.contiguous(), "fast").train_of)  # same as materialised
+        f32 = A.solve(w.float(), "fast")
+        assert float(f32.objective[0]) == pytest.approx(r.objective, rel=1e-6)
+        assert bool((f32.bound >= f32.objective).all()) and float(f32.bound[0]) >= r.objective * (1 - 1e-6)
+    # a train that no element serves: optimum 0, proven
+    row = torch.tensor([1.0, 0.0, 2.0], dtype=torch.float64)
+    f = A.solve(row.view(1, 1, 3).expand(2, 5, 3), "fast")
+    assert bool((f.objective == 0).all()) and bool((f.bound == 0).all()) and bool(f.optimal.all())
 
 
 @pytest.mark.parametrize("n_uav", [2, 3])
