@@ -318,7 +318,9 @@ def _lp_bound(
     return best, best_lam / best_lam.sum(), best_t
 
 
-def _split_bound(w: np.ndarray, pref: np.ndarray, lam: np.ndarray, lo: float, hi: float) -> float:
+def _split_bound(
+    w: np.ndarray, pref: np.ndarray, lam: np.ndarray, lo: float, hi: float, rtol: float = 1e-13
+) -> float:
     """Counting + LP bound: split the trains into "strong" ones ``S`` (few elements each: their
     integrality matters) and "weak" ones ``W`` (many elements: their conflicts matter).
 
@@ -327,7 +329,9 @@ def _split_bound(w: np.ndarray, pref: np.ndarray, lam: np.ndarray, lo: float, hi
     satisfy ``T <= sum_{j in W} lam_j S_j <= sum of the N - K(T) largest a_n``. When that fails,
     ``T`` (and every larger value) is infeasible. For each split ``S`` = the ``k`` trains needing
     the fewest elements (``k = 0 .. M-1``), bisect for the least infeasible ``T`` in
-    ``[lo, hi]``; return the smallest (``hi`` if none is below it).
+    ``[lo, hi]`` to a relative width ``rtol`` (the bound returned is always an infeasible
+    ``T``, so valid; ``rtol`` only sets how close to the least one it gets); return the
+    smallest (``hi`` if none is below it).
     """
     n, m = w.shape
     best = hi
@@ -358,7 +362,7 @@ def _split_bound(w: np.ndarray, pref: np.ndarray, lam: np.ndarray, lo: float, hi
                 hi_k = mid
             else:
                 lo_k = mid
-            if hi_k - lo_k <= 1e-13 * hi_k:
+            if hi_k - lo_k <= rtol * hi_k:
                 break
         best = min(best, hi_k)
     return best
@@ -587,7 +591,8 @@ def _solve_exact_one(
         info["lp_bound"] = lpb
         ub = min(ub, lpb)
         if lb < ub * (1.0 - tol):
-            ub = min(ub, _split_bound(w, pref, lam, lb, ub))
+            # bisection to a tenth of the requested gap (1e-13 for proofs)
+            ub = min(ub, _split_bound(w, pref, lam, lb, ub, rtol=max(0.1 * rel_gap, 1e-13)))
             info["split_bound"] = ub
         starts = [] if t_price is None else [t_price]
         if lb < ub * (1.0 - tol) and n <= 2000:  # warm start from the batched heuristic
