@@ -733,15 +733,16 @@ def _blocks_to_trains(kk: Tensor, n: int) -> Tensor:
     to train 0, the next ``kk[g, 1]`` to train 1, ... A cumulative sum of +1 markers at the
     block ends (and a reset to train 0 at each class start), so no per-element loop or gather."""
     b, g, m = kk.shape
-    marks = torch.zeros(b, n + 1, dtype=torch.int8, device=kk.device)
+    mdt = torch.int8 if m <= 64 else torch.int32  # markers at one position sum to within +-2(M-1)
+    marks = torch.zeros(b, n + 1, dtype=mdt, device=kk.device)
     if m > 1:
         size = kk.sum(-1)  # [B, G]
         start = size.cumsum(-1) - size
         ends = (start.unsqueeze(-1) + kk[..., :-1].cumsum(-1)).reshape(b, -1)
-        marks.scatter_add_(1, ends, torch.ones_like(ends, dtype=torch.int8))
+        marks.scatter_add_(1, ends, torch.ones_like(ends, dtype=mdt))
         if g > 1:
             st = start[:, 1:]
-            marks.scatter_add_(1, st, torch.full_like(st, -(m - 1), dtype=torch.int8))
+            marks.scatter_add_(1, st, torch.full_like(st, -(m - 1), dtype=mdt))
     return marks[:, :n].cumsum(1, dtype=torch.int64)
 
 

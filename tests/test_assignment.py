@@ -367,3 +367,22 @@ def test_fast_on_several_uavs(n_uav):
         assert float(served.min()) == pytest.approx(float(f.objective), rel=1e-12)
         ratios.append(float(f.objective) / r.objective)
     assert np.median(ratios) >= 0.9, ratios
+
+
+def test_fast_many_trains_and_classes():
+    """More trains than an int8 marker can count (M = 150) and several classes: the fast
+    assignment is a valid one (every element one train in range), its objective is the true
+    served minimum and its bound is valid (>= exact's best)."""
+    rng = np.random.default_rng(5)
+    n, m = 400, 150
+    base = np.repeat(rng.random((2, m)) + 0.1, n // 2, axis=0)  # two classes of 200 elements
+    w = base * (1 + 1e-4 * rng.random((n, m)))
+    f = A.solve(torch.from_numpy(w), "fast")
+    t = f.train_of.numpy()
+    assert t.shape == (n,) and t.min() >= 0 and t.max() < m
+    assert float(f.objective) == pytest.approx(float(A.objective_of(w, t)), rel=1e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", A.AssignmentNotProvenWarning)
+        r = A.solve(w, rel_gap=1e-2, time_limit_s=1.0)
+    assert float(f.bound) >= r.objective * (1 - 1e-12)
+    assert float(f.objective) <= r.bound * (1 + 1e-12)
