@@ -750,18 +750,19 @@ def _fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """The class-count solution for ``w = [B, N, M]``, with no loop over elements.
 
     The elements of one IRS carry nearly identical weight vectors (far field). An instance
-    whose weights for every train lie within ``FAST_CLASS_RTOL`` (relative) of each other is one
-    class; otherwise consecutive elements whose totals ``sum_m w[n, m]`` differ by less than
-    that form a class
-    (one class per UAV in the simulator's element order; at most ``FAST_MAX_CLASSES``, the
-    rest merged into the last). Class by class, the counts per train
-    maximise the worst train with the class's mean weights (:func:`_fill_class`, an exact
-    water-filling for one class), and each class's counts are realised as contiguous index
-    blocks. Returns ``train_of [B, N]``, objective ``[B]``, a valid bound ``[B]`` (counting
-    bound on the per-train maxima, ``min_m sum_n w``), served ``[B, M]`` and whether the
-    instance is one class ``[B]``. The gap is within
-    the spread of the weights inside a class, so it is small exactly where the class model
-    holds; :func:`_fast_chunk` refines the other instances.
+    whose weights for every train lie within ``FAST_CLASS_RTOL`` (relative) of each other is
+    one class; otherwise consecutive elements whose totals ``sum_m w[n, m]`` differ by less
+    than that form a class (one per UAV in the simulator's element order; at most
+    ``FAST_MAX_CLASSES``, the rest merged into the last). Class by class, the counts per
+    train maximise the worst train with the class's mean weights (:func:`_fill_class`, exact
+    for one class of identical elements), and each class's counts become contiguous index
+    blocks (:func:`_blocks_to_trains`).
+
+    Returns ``train_of [B, N]``, objective ``[B]``, a valid bound ``[B]`` (counting bound on
+    the per-train maxima, ``min_m sum_n w``), served ``[B, M]`` and whether each instance is
+    one class ``[B]``. The gap is within the spread of the weights inside a class, so it is
+    small exactly where the class model holds; :func:`_fast_chunk` refines the other
+    instances.
     """
     b, n, m = w.shape
     dt, dev = w.dtype, w.device
