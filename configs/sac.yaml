@@ -11,7 +11,7 @@ env:
   num_envs: 64            # parallel environments (pettingzoo: serial copies)
 
 seed: 0                   # one seed fixes env sampling, exploration, initialisation and updates
-threads: 0                # torch CPU threads (0 = torch default)
+threads: 1                # torch CPU threads (0 = torch default); 1 is fastest for these small nets on 2 cores
 resume: null              # run directory (or checkpoint) to continue exactly where it stopped
 stop_after_batches: null  # stop after this many batches in this process (simulates a killed run)
 

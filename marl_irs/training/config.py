@@ -146,7 +146,7 @@ class TrainConfig:
     backend: str = "batched"  #: env.backend: batched (IRSUAVBatchedEnv) | pettingzoo (wrapped ParallelEnv)
     num_envs: int = 64  #: env.num_envs: parallel environments
     seed: int = 0
-    threads: int = 0  #: torch threads (0 = torch's default)
+    threads: int = 1  #: torch threads (0 = torch's default; 1 is fastest on 2 cores for these nets)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
