@@ -638,18 +638,10 @@ def _solve_exact_one(
 # ----------------------------------------------------------------------------------------
 def _count_split(h: Tensor, n: int) -> Tensor:
     """Integer counts ``k [..., M]`` with ``sum_m k_m = n`` maximising ``min_m k_m h_m`` for
-    per-element weights ``h [..., M] > 0`` (identical elements): from the feasible level
-    ``z0 = (n - M) / sum_m(1/h_m)`` (``sum_m ceil(z0/h_m) <= n``), the remaining ``<= M``
-    elements one at a time to the worst train, which is optimal for this max-min."""
-    m = h.shape[-1]
-    inv = 1.0 / h
-    z0 = (n - m) / inv.sum(-1, keepdim=True)
-    k = torch.ceil(z0 * inv * (1 - 1e-12)).clamp(0, n)
-    for _ in range(m + 1):
-        left = n - k.sum(-1, keepdim=True)
-        j = (k * h).argmin(-1, keepdim=True)
-        k.scatter_add_(-1, j, (left > 0).to(k.dtype))
-    return k
+    ``n`` identical elements with weights ``h [..., M] > 0``: :func:`_fill_class` from empty
+    trains."""
+    cnt = torch.full(h.shape[:-1], float(n), dtype=h.dtype, device=h.device)
+    return _fill_class(torch.zeros_like(h), h, cnt)
 
 
 def _bound_finish(bound: Tensor, pos: Tensor, served_min: Tensor, n: int, m: int) -> Tensor:
@@ -700,7 +692,7 @@ def _fill_class(served: Tensor, h: Tensor, cnt: Tensor) -> Tensor:
     """Integer counts ``k [B, M]`` (``sum_m k_m = cnt``) of one class of ``cnt [B]`` identical
     elements with weights ``h [B, M] > 0`` that maximise ``min_m (served_m + k_m h_m)``.
 
-    Like :func:`_count_split`, with the trains' starting levels ``served``: the water level
+    With the trains' starting levels ``served`` (all 0 for :func:`_count_split`): the water level
     ``L`` that ``cnt - M`` elements reach (``L = min_j L_j`` over the trains sorted by
     ``served``, ``L_j`` solving ``sum_{i <= j} (L - served_i) / h_i = cnt - M``) is feasible
     with ``k_m = ceil((L - served_m)^+ / h_m)``, which no optimum undercuts; the remaining
@@ -1000,10 +992,8 @@ def _solve_exact(w, is_torch, batched, rel_gap, time_limit_s, seed, t0) -> Assig
 def _fast_identical(h: Tensor, n: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """``fast`` for ``n`` identical elements per instance with weights ``h [B, M]`` (weights
     that are an expanded view over the elements, as the far-field channel returns): the count
-    split :func:`_fill_class` is the optimum, its value the bound, with no per-element pass."""
-    b, m = h.shape
-    cnt = torch.full((b,), float(n), dtype=h.dtype, device=h.device)
-    k = _fill_class(torch.zeros_like(h), h.clamp_min(torch.finfo(h.dtype).tiny), cnt)
+    split :func:`_count_split` is the optimum, its value the bound, with no per-element pass."""
+    k = _count_split(h.clamp_min(torch.finfo(h.dtype).tiny), n)
     served = k * h
     zmin = served.amin(-1)
     # min_m k_m h_m is the optimum in exact arithmetic; the products are rounded once
