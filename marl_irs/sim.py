@@ -49,6 +49,7 @@ import dataclasses
 import functools
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -64,15 +65,22 @@ from marl_irs.geometry import (
     track_segments,
 )
 from marl_irs.scenario import Scenario, make_scenarios, paper_scenario
+from marl_irs.sim_np import StepArrays
 
 __all__ = [
+    "EXECUTORS",
     "Simulator",
+    "StepArrays",
     "StepOutput",
     "assign",
     "channel_weights",
     "reward_scale",
     "slot_rates",
 ]
+
+
+#: how :class:`Simulator` runs a slot (its ``executor`` argument)
+EXECUTORS: tuple[str, ...] = ("auto", "torch", "numpy")
 
 
 # ----------------------------------------------------------------------------------------
@@ -249,6 +257,9 @@ class Simulator:
         seed: seed of the simulator's ``torch.Generator`` (random layouts, random assignment);
             ``None``: a nondeterministic seed. :meth:`reset` with ``seed`` reseeds it.
         record_paths: keep ``path [B, horizon+1, U, 3]`` (UAV positions per slot, for rendering).
+        executor: ``"torch"`` (the batched core), ``"numpy"`` (the single-environment executor
+            :mod:`marl_irs.sim_np`: ``B = 1`` on the CPU, ~10x fewer dispatches per slot, the
+            same results to float rounding) or ``"auto"`` (numpy where it applies, else torch).
 
     State (read freely, replace only through :meth:`reset` / :meth:`step`): ``bs [B,3]``,
     ``uav [B,U,3]``, ``trains`` (:class:`TrainState`), ``t [B]`` (slots done), ``min_rate [B]``
@@ -266,6 +277,7 @@ class Simulator:
         dtype: torch.dtype = torch.float32,
         seed: int | None = None,
         record_paths: bool = False,
+        executor: str = "auto",
     ) -> None:
         if not isinstance(cfg, EnvConfig):
             raise TypeError(f"cfg must be an EnvConfig, got {type(cfg).__name__}")
@@ -301,6 +313,15 @@ class Simulator:
         self.state_dim = 3 * u + 3 + 4 * self.n_train + 2
         self._paper = _paper_template(cfg, dtype, str(self.device)) if cfg.layout == "paper" else None
         self._arange = torch.arange(self.batch_size, device=self.device)
+        if executor not in EXECUTORS:
+            raise ValueError(f"executor = {executor!r} is not allowed: choose one of {list(EXECUTORS)}")
+        from marl_irs import sim_np
+
+        why = sim_np.supports(self)
+        if executor == "numpy" and why is not None:
+            raise ValueError(f"executor = 'numpy' cannot run this simulator: {why}; use 'torch' or 'auto'")
+        self.executor = "numpy" if executor == "numpy" or (executor == "auto" and why is None) else "torch"
+        self._np = sim_np.SingleEnvExecutor(self) if self.executor == "numpy" else None
         self.reset()
 
     # ------------------------------------------------------------------ scenarios / reset
@@ -347,11 +368,11 @@ class Simulator:
         sc = scenario_to(sc, self.dtype, self.device)
         seg = track_segments(*_gather_tracks(sc.trains))
         pos0, tan0 = point_on_segments(seg, sc.trains.s_m)
-        rates0, train_of0 = slot_rates(self.cfg, sc.bs_m, sc.uav_start_m, pos0, seed=self._assign_seed())
+        rates0, train_of0 = self._slot_rates(sc.bs_m, sc.uav_start_m, pos0)
         if full:
             self.bs = sc.bs_m.clone()
             self.uav = sc.uav_start_m.clone()
-            self.trains = TrainState(*(x.clone() for x in dataclasses.astuple(sc.trains)))
+            self.trains = TrainState(*(getattr(sc.trains, f.name).clone() for f in dataclasses.fields(TrainState)))
             self._seg = seg
             self._tpos, self._tvel = pos0, tan0 * sc.trains.v_mps.unsqueeze(-1)
             self.t = torch.zeros(self.batch_size, dtype=torch.long, device=self.device)
@@ -391,6 +412,13 @@ class Simulator:
                 self.path[idx, 0] = sc.uav_start_m
         return self.observation()
 
+    def _slot_rates(self, bs: Tensor, uavs: Tensor, tpos: Tensor) -> tuple[Tensor, Tensor]:
+        """:func:`slot_rates` of this config (by the numpy executor for one environment)."""
+        if self._np is None or bs.shape[0] != 1:
+            return slot_rates(self.cfg, bs, uavs, tpos, seed=self._assign_seed())
+        rates, train_of = self._np.slot_rates(bs[0].numpy(), uavs[0].numpy(), tpos[0].numpy(), self._assign_seed())
+        return torch.from_numpy(rates[None]), torch.from_numpy(train_of[None])
+
     def _assign_seed(self) -> int | None:
         if self.cfg.assignment != "random":
             return None
@@ -419,6 +447,8 @@ class Simulator:
     def step(self, action: Tensor) -> StepOutput:
         """Advance every environment one slot with UAV actions ``[B, U, 3]`` (any real values;
         clipped to ``[-1, 1]``, NaN = 0)."""
+        if self._np is not None:
+            return self._np.step(action).to_torch()
         cfg, ucfg = self.cfg, self.cfg.uav
         b, u = self.batch_size, self.n_uav
         action = torch.as_tensor(action, device=self.device).to(self.dtype).reshape(b, u, 3)
@@ -470,6 +500,24 @@ class Simulator:
             rates=rates, min_rate=min_rate, train_of=train_of, left_band=left,
             separation_violations=n_viol, penalty=penalty,
         )
+
+    def step_arrays(self, action: Tensor | np.ndarray) -> StepArrays:
+        """:meth:`step` for ``B = 1`` with numpy outputs and no batch dimension (what the
+        PettingZoo front-end needs: by the numpy executor no torch tensor is made for it)."""
+        if self.batch_size != 1:
+            raise ValueError(f"step_arrays runs one environment, this simulator has batch_size = {self.batch_size}")
+        if self._np is not None:
+            return self._np.step(action)
+        out = self.step(torch.as_tensor(np.asarray(action)).reshape(1, self.n_uav, 3))
+        return StepArrays(*(getattr(out, f.name)[0].numpy() for f in dataclasses.fields(StepOutput)))
+
+    def elements_per_train_np(self) -> np.ndarray:
+        """``[U, M]`` int64 of environment 0: :meth:`elements_per_train` in numpy."""
+        u, m = self.n_uav, self.n_train
+        to = self.train_of.numpy()[0]
+        if u == 1:
+            return np.bincount(to, minlength=m)[None]
+        return np.bincount((to.reshape(u, -1) + m * np.arange(u)[:, None]).reshape(-1), minlength=u * m).reshape(u, m)
 
     # ------------------------------------------------------------------ observations
     def _shared(self) -> tuple[Tensor, Tensor]:

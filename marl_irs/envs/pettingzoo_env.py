@@ -59,6 +59,8 @@ class IRSUAVParallelEnv(ParallelEnv):
         render_mode: ``None``, ``"rgb_array"`` (``render()`` returns ``[H, W, 3]`` uint8) or
             ``"human"`` (draws into a matplotlib window).
         seed: initial seed of the simulator (``reset(seed=...)`` reseeds).
+        executor: how the simulator runs a slot (:class:`marl_irs.sim.Simulator`): ``"auto"``
+            (the numpy single-environment executor, :mod:`marl_irs.sim_np`) or ``"torch"``.
         **overrides: any other :class:`EnvConfig` field, nested ones as dicts
             (``uav={"v_max_mps": 30}``).
     """
@@ -72,13 +74,14 @@ class IRSUAVParallelEnv(ParallelEnv):
         config: EnvConfig | dict | None = None,
         render_mode: str | None = None,
         seed: int | None = None,
+        executor: str = "auto",
         **overrides: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r} is not allowed: choose one of {self.metadata['render_modes']} or None")
         self.cfg = build_config(config, n_uav=n_uav, n_train=n_train, **overrides)
         self.render_mode = render_mode
-        self.sim = Simulator(self.cfg, 1, seed=seed, record_paths=True)
+        self.sim = Simulator(self.cfg, 1, seed=seed, record_paths=True, executor=executor)
         self.possible_agents = [f"uav_{i}" for i in range(self.cfg.n_uav)]
         self.agents = list(self.possible_agents)
         self._obs_spaces = {a: spaces.Box(-np.inf, np.inf, (self.sim.obs_dim,), np.float32) for a in self.possible_agents}
@@ -98,16 +101,16 @@ class IRSUAVParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------ API
     def _infos(self) -> dict[str, dict[str, np.ndarray]]:
         sim = self.sim
-        rates = sim.rates[0].to(torch.float32).numpy()
-        min_rate = np.float32(sim.min_rate[0])
-        split = sim.elements_per_train()[0].to(torch.float32).numpy()
+        rates = sim.rates.numpy()[0].astype(np.float32)
+        min_rate = np.float32(sim.min_rate.numpy()[0])
+        split = sim.elements_per_train_np().astype(np.float32)
         return {
             a: {"rates": rates.copy(), "min_rate": min_rate, "elements_per_train": split[i]}
             for i, a in enumerate(self.possible_agents)
         }
 
-    def _obs(self, obs: torch.Tensor) -> dict[str, np.ndarray]:
-        arr = obs[0].to(torch.float32).numpy()
+    def _obs(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        arr = obs.astype(np.float32, copy=False)
         return {a: arr[i] for i, a in enumerate(self.possible_agents)}
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
@@ -118,7 +121,7 @@ class IRSUAVParallelEnv(ParallelEnv):
         self.last_step = None
         if self.render_mode == "human":
             self.render()
-        return self._obs(obs), self._infos()
+        return self._obs(obs[0].numpy()), self._infos()
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:
@@ -126,20 +129,22 @@ class IRSUAVParallelEnv(ParallelEnv):
         unknown = set(actions) - set(self.possible_agents)
         if unknown:
             raise ValueError(f"actions for unknown agents {sorted(unknown)}: agents are {self.possible_agents}")
-        act = np.stack([np.asarray(actions.get(a, self._zero_action), dtype=np.float32).reshape(3) for a in self.possible_agents])
-        out = self.sim.step(torch.from_numpy(act).unsqueeze(0))
+        zero = self._zero_action
+        act = np.stack([np.asarray(actions.get(a, zero), dtype=np.float32).reshape(3) for a in self.possible_agents])
+        out = self.sim.step_arrays(act)
         self.last_step = out
         agents = self.agents
         obs = self._obs(out.obs)
-        r = float(out.reward[0])
-        term = bool(out.terminated[0])
-        trunc = bool(out.truncated[0])
+        r = float(out.reward)
+        term = bool(out.terminated)
+        trunc = bool(out.truncated)
         infos = self._infos()
         rewards = dict.fromkeys(agents, r)
         terms = dict.fromkeys(agents, term)
         truncs = dict.fromkeys(agents, trunc)
-        obs = {a: obs[a] for a in agents}
-        infos = {a: infos[a] for a in agents}
+        if len(agents) != len(self.possible_agents):
+            obs = {a: obs[a] for a in agents}
+            infos = {a: infos[a] for a in agents}
         if term or trunc:
             self.agents = []
         if self.render_mode == "human":
