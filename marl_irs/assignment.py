@@ -103,6 +103,14 @@ FAST_REFINE_GAP = 5e-3
 FAST_CLASS_RTOL = 0.05
 #: ``fast``: at most this many classes per instance (weights with more go to the refinement).
 FAST_MAX_CLASSES = 16
+#: ``exact``: from this many elements on, the LP bound comes from :func:`_lp_newton` (smoothed
+#: trust-region Newton on the dual) instead of the subgradient steps of :func:`_lp_bound`.
+LP_NEWTON_MIN_N = 2_000
+#: :func:`_lp_newton` works on groups of consecutive elements (their weights summed) so that at
+#: most about this many remain (neighbouring elements of one IRS have nearly equal weights).
+LP_NEWTON_GROUPS = 2_500
+#: :func:`_lp_newton`: smoothing levels (relative to each element's best score), 2 steps each.
+LP_NEWTON_MU = (1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6)
 
 
 class AssignmentNotProvenWarning(RuntimeWarning):
@@ -318,8 +326,112 @@ def _lp_bound(
     return best, best_lam / best_lam.sum(), best_t
 
 
+def _lp_newton(
+    wt: np.ndarray, target: float, levels: tuple[float, ...] = LP_NEWTON_MU, steps: int = 2
+) -> tuple[float, np.ndarray, np.ndarray | None]:
+    """The Lagrangian (LP) bound for many elements, ``wt = w.T`` ``[M, N]``: minimise the dual
+    ``sum_n max_m lam_m w[n, m]`` over the simplex by trust-region Newton steps on its smoothing
+    ``sum_n mu_n log sum_m exp(lam_m w[n, m] / mu_n)`` (``mu_n`` a decreasing fraction, the
+    ``levels``, of element ``n``'s best score), in float32, on groups of consecutive elements
+    (weights summed: at most about ``LP_NEWTON_GROUPS`` groups; a group is one element of the
+    aggregated LP, so this only changes which ``lam`` is found). Variables ``x = lam h``
+    (``h`` the per-train maxima; ``lam ~ 1/h`` is the start and the optimum is close to it) with
+    ``sum x`` fixed, minimising the ratio to ``sum lam``. Every iterate's ``lam`` gives a valid
+    bound; the best one is evaluated exactly (float64, all elements, inflated by
+    ``BOUND_SLACK``). Stops once it is ``<= target``. Returns the bound, its ``lam`` (sum 1)
+    and the price assignment ``n -> argmax_m lam_m w[n, m]``."""
+    m, n = wt.shape
+    h = wt.max(1)
+    if (h <= 0).any():
+        return 0.0, np.full(m, 1.0 / m), None
+    g = max(1, n // LP_NEWTON_GROUPS)
+    wa = wt if g == 1 else np.add.reduceat(wt, np.arange(0, n, g), axis=1)
+    v = (wa / h[:, None]).astype(np.float32)
+    a = h.min() / h  # sum lam ~ a . x
+    one = np.ones(m)
+
+    def exact(x: np.ndarray) -> tuple[float, np.ndarray]:
+        lam = x / h
+        lam = lam / lam.sum()
+        return float((wt * lam[:, None]).max(0).sum()) * (1.0 + BOUND_SLACK), lam
+
+    def smooth(x: np.ndarray, mu_rel: float):
+        s = v * x.astype(np.float32)[:, None]
+        mx = s.max(0)
+        mu = mx * np.float32(mu_rel)
+        mu[mu <= 0] = 1.0  # groups without weight (s = 0 there)
+        e = np.exp((s - mx) / mu)
+        z = e.sum(0)
+        return float((mx + mu * np.log(z)).sum(dtype=np.float64)), mu, e, z
+
+    x = one.copy()
+    best, best_lam = exact(x)
+    best_x = x
+    delta = 1e-3
+    kkt = np.zeros((m + 1, m + 1))
+    kkt[:m, m] = kkt[m, :m] = 1.0
+    rhs = np.zeros(m + 1)
+    cur = None
+    for mu_rel in levels:
+        cur = None
+        for _ in range(steps):
+            if best <= target:
+                break
+            f0, mu, e, z = cur if cur is not None else smooth(x, mu_rel)
+            p = e / z
+            q = v * p
+            grad = q.sum(1, dtype=np.float64)
+            qs = q / np.sqrt(mu)
+            hess = np.diag((v * (q / mu)).sum(1, dtype=np.float64)) - (qs @ qs.T).astype(np.float64)
+            ax = float(a @ x)
+            r0 = f0 / ax
+            g_r = (grad - r0 * a) / ax
+            h_r = hess / ax - (np.outer(grad, a) + np.outer(a, grad)) / ax**2 + 2.0 * f0 * np.outer(a, a) / ax**3
+            h_r = 0.5 * (h_r + h_r.T)
+            if not (np.isfinite(g_r).all() and np.isfinite(h_r).all()):
+                break
+            damp = 0.0
+            scale = max(float(np.abs(np.diag(h_r)).max()), 1e-300)
+            for _ in range(6):
+                kkt[:m, :m] = h_r + damp * np.eye(m)
+                rhs[:m] = -g_r
+                d = np.linalg.lstsq(kkt, rhs, rcond=None)[0][:m]
+                if np.abs(d).max() <= delta:
+                    break
+                damp = max(10.0 * damp, 1e-3 * scale)
+            step = float(np.abs(d).max())
+            if not step > 0 or not np.isfinite(step):
+                break
+            if step > delta:
+                d = d * (delta / step)
+            x1 = x + d
+            if (x1 <= 0).any():
+                delta *= 0.3
+                continue
+            pred = float(g_r @ d + 0.5 * d @ h_r @ d)
+            new = smooth(x1, mu_rel)
+            rho = (new[0] / float(a @ x1) - r0) / pred if pred < 0 else -1.0
+            if rho > 0.1:
+                x, cur = x1, new
+                b1, lam1 = exact(x)
+                if b1 < best:
+                    best, best_lam, best_x = b1, lam1, x
+                if rho > 0.75:
+                    delta *= 2.0
+            else:
+                delta *= 0.3
+    t_price = (wt * (best_x / h)[:, None]).argmax(0)
+    return best, best_lam, t_price
+
+
 def _split_bound(
-    w: np.ndarray, pref: np.ndarray, lam: np.ndarray, lo: float, hi: float, rtol: float = 1e-13
+    w: np.ndarray,
+    pref: np.ndarray,
+    lam: np.ndarray,
+    lo: float,
+    hi: float,
+    rtol: float = 1e-13,
+    wt: np.ndarray | None = None,
 ) -> float:
     """Counting + LP bound: split the trains into "strong" ones ``S`` (few elements each: their
     integrality matters) and "weak" ones ``W`` (many elements: their conflicts matter).
@@ -334,6 +446,7 @@ def _split_bound(
     smallest (``hi`` if none is below it).
     """
     n, m = w.shape
+    wt = np.ascontiguousarray(w.T) if wt is None else wt
     best = hi
     need_hi = np.array([np.searchsorted(pref[j], hi, "left") for j in range(m)])
     by_need = np.argsort(need_hi, kind="stable")
@@ -342,14 +455,24 @@ def _split_bound(
         lw = lam[weak]
         if not lw.sum() > 0:
             continue
-        a = (w[:, weak] * (lw / lw.sum())).max(1)
-        pa = np.zeros(n + 1)
-        np.cumsum(np.sort(a)[::-1], out=pa[1:])
-        pa *= 1.0 + BOUND_SLACK
+        a = (wt[weak] * (lw / lw.sum())[:, None]).max(0)
+        # sum of the n - kk largest a = total - sum of the kk smallest; kk <= kmax on [lo, hi]
+        # (c_m grows with T). Float error of either sum <= n eps total: added, so pa stays an
+        # upper bound on the exact sum
+        kmax = min(int(need_hi[strong].sum()), n)
+        small = np.sort(a) if kmax >= n - 1 else np.sort(np.partition(a, kmax)[: kmax + 1])
+        csm = np.zeros(small.size + 1)
+        np.cumsum(small, out=csm[1:])
+        tot = float(a.sum())
+        pa_pad = 2.0 * (n + 1) * np.finfo(np.float64).eps * tot
 
-        def infeasible(t: float, strong=strong, pa=pa) -> bool:
+        def infeasible(t: float, strong=strong, csm=csm, tot=tot, pa_pad=pa_pad) -> bool:
             kk = sum(int(np.searchsorted(pref[j], t, "left")) for j in strong)
-            return kk > n or pa[n - kk] < t
+            if kk > n:
+                return True
+            if kk >= csm.size:  # beyond kmax (t above hi): use the plain lower estimate
+                return False
+            return ((tot - csm[kk]) * (1.0 + BOUND_SLACK) + pa_pad) < t
 
         if not infeasible(best):
             continue
@@ -372,26 +495,29 @@ def _split_bound(
 # primal heuristics (numpy, one instance)
 # ----------------------------------------------------------------------------------------
 def _greedy_pick(w: np.ndarray, order: np.ndarray) -> np.ndarray:
-    """The worst-off train takes its best remaining element, until all are taken."""
+    """The worst-off train takes its best remaining element, until all are taken (ties between
+    trains at the same served weight: the smaller train index first)."""
     n, m = w.shape
-    taken = np.zeros(n, dtype=bool)
-    t = np.empty(n, dtype=np.int64)
+    taken = bytearray(n)
+    t = [0] * n
     ptr = [0] * m
     heap = [(0.0, j) for j in range(m)]
     ordl = order.T.tolist()
     wl = w.T.tolist()
+    replace = heapq.heapreplace
     for _ in range(n):
-        s, j = heapq.heappop(heap)
+        s, j = heap[0]
         col = ordl[j]
         p = ptr[j]
-        while taken[col[p]]:
-            p += 1
         e = col[p]
+        while taken[e]:
+            p += 1
+            e = col[p]
         ptr[j] = p + 1
-        taken[e] = True
+        taken[e] = 1
         t[e] = j
-        heapq.heappush(heap, (s + wl[j][e], j))
-    return t
+        replace(heap, (s + wl[j][e], j))
+    return np.array(t, dtype=np.int64)
 
 
 def _realize_counts(w: np.ndarray, order: np.ndarray, pref: np.ndarray, z: float, need: np.ndarray) -> np.ndarray:
@@ -587,12 +713,16 @@ def _solve_exact_one(
         lb = float(served.min())
         stage = "local_search"
     if lb < ub * (1.0 - tol):
-        lpb, lam, t_price = _lp_bound(w, served, lb / (1.0 - tol))
+        wt = np.ascontiguousarray(w.T)
+        if n >= LP_NEWTON_MIN_N:
+            lpb, lam, t_price = _lp_newton(wt, lb / (1.0 - tol))
+        else:
+            lpb, lam, t_price = _lp_bound(w, served, lb / (1.0 - tol))
         info["lp_bound"] = lpb
         ub = min(ub, lpb)
         if lb < ub * (1.0 - tol):
             # bisection to a tenth of the requested gap (1e-13 for proofs)
-            ub = min(ub, _split_bound(w, pref, lam, lb, ub, rtol=max(0.1 * rel_gap, 1e-13)))
+            ub = min(ub, _split_bound(w, pref, lam, lb, ub, rtol=max(0.1 * rel_gap, 1e-13), wt=wt))
             info["split_bound"] = ub
         starts = [] if t_price is None else [t_price]
         if lb < ub * (1.0 - tol) and n <= 2000:  # warm start from the batched heuristic

@@ -386,3 +386,71 @@ def test_fast_many_trains_and_classes():
         r = A.solve(w, rel_gap=1e-2, time_limit_s=1.0)
     assert float(f.bound) >= r.objective * (1 - 1e-12)
     assert float(f.objective) <= r.bound * (1 + 1e-12)
+
+
+def _heap_greedy_reference(w: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """The original heap greedy (numpy bookkeeping), kept as the reference for _greedy_pick."""
+    import heapq
+
+    n, m = w.shape
+    taken = np.zeros(n, dtype=bool)
+    t = np.empty(n, dtype=np.int64)
+    ptr = [0] * m
+    heap = [(0.0, j) for j in range(m)]
+    for _ in range(n):
+        s, j = heapq.heappop(heap)
+        p = ptr[j]
+        while taken[order[p, j]]:
+            p += 1
+        e = int(order[p, j])
+        ptr[j] = p + 1
+        taken[e] = True
+        t[e] = j
+        heapq.heappush(heap, (s + float(w[e, j]), j))
+    return t
+
+
+def test_greedy_pick_equals_heap_reference():
+    rng = np.random.default_rng(3)
+    for k in range(200):
+        n = int(rng.integers(2, 50))
+        m = int(rng.integers(1, min(n, 8) + 1))
+        w = [rng.random((n, m)), np.round(rng.random((n, m)) * 3), np.ones((n, m))][k % 3]
+        order, _ = A._prefix_sums(w)
+        assert (A._greedy_pick(w, order) == _heap_greedy_reference(w, order)).all()
+
+
+@pytest.mark.parametrize("name,w", SMALL, ids=[s[0] for s in SMALL])
+def test_lp_newton_and_split_bounds_valid(name, w):
+    opt, _ = brute_force(w)
+    n = w.shape[0]
+    b, lam, tp = A._lp_newton(np.ascontiguousarray(w.T), 0.0)
+    assert lam.shape == (w.shape[1],) and lam.sum() == pytest.approx(1.0)
+    assert b >= opt * (1 - 1e-12)
+    if w.max(0).min() > 0:
+        assert b == pytest.approx(A.lagrangian_bound(w, lam), rel=1e-12)
+        assert tp.shape == (n,)
+    _, pref = A._prefix_sums(w)
+    hi = A.count_bound(w)
+    for wt in (None, np.ascontiguousarray(w.T)):
+        sb = A._split_bound(w, pref, lam, 0.5 * opt, max(hi, opt), wt=wt)
+        assert sb >= opt * (1 - 1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_paper_10000_elements_reach_1e3(seed):
+    """N = 10,000, M = 16 (the bench's instances): the 1e-3 gap is certified (LP bound from
+    _lp_newton, split bound), the objective is the assignment's and the bound holds it."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "eval"))
+    import bench_assignment as bench
+
+    w = bench.paper_weights(10000, 16, seed)
+    r = A.solve(w, rel_gap=1e-3)
+    assert r.gap <= 1e-3 and r.status in ("gap", "optimal")
+    assert A.objective_of(w, r.train_of) == pytest.approx(r.objective, rel=1e-12)
+    assert r.bound >= r.objective
+    lp = A.lagrangian_bound(w, 1.0 / w.max(0))
+    assert r.info["lp_bound"] <= lp  # no worse than the starting multipliers
