@@ -10,7 +10,10 @@ batched step into channel, assignment and the rest.
 
 Prints a markdown table (and ``--json PATH`` writes the raw numbers). Random actions in
 ``[-1, 1]^3``, the paper layout (``layout="paper"``, 40-slot episodes, auto-reset), default
-channel (exact per-element) unless the row says ``far_field``.
+channel (exact per-element) unless the row says ``far_field``. ``executor`` is how the
+simulator ran the slot (``numpy``: the single-environment executor the ``B = 1`` front-ends use
+by default, :mod:`marl_irs.sim_np`; ``torch``: the batched core). Each case is timed in
+``WINDOWS`` windows; the table gives the median window and the best one.
 """
 
 from __future__ import annotations
@@ -35,15 +38,29 @@ from marl_irs.sim import Simulator, assign, channel_weights  # noqa: E402
 warnings.simplefilter("ignore", AssignmentTimeLimitWarning)
 
 
-def _timed(fn, min_s: float, max_steps: int, warmup: int = 2) -> tuple[float, int]:
-    """Seconds per call of ``fn`` (after ``warmup`` calls), running >= ``min_s`` or ``max_steps``."""
+#: timed windows per case: the tables give the median window (and the best one), because
+#: timings on this shared 2-core machine swing by +-25 % within seconds
+WINDOWS = 5
+
+
+def _timed(fn, min_s: float, max_steps: int, warmup: int = 2) -> tuple[float, int, float]:
+    """Seconds per call of ``fn`` (after ``warmup`` calls): the median over ``WINDOWS`` windows
+    of >= ``min_s / WINDOWS`` seconds each (or ``max_steps`` calls in all), the calls timed and
+    the best window's seconds per call."""
     for _ in range(warmup):
         fn()
-    n, t0 = 0, time.perf_counter()
-    while n < max_steps and (n == 0 or time.perf_counter() - t0 < min_s):
-        fn()
-        n += 1
-    return (time.perf_counter() - t0) / n, n
+    per, total = [], 0
+    for _ in range(WINDOWS):
+        n, t0 = 0, time.perf_counter()
+        while total + n < max_steps and (n == 0 or time.perf_counter() - t0 < min_s / WINDOWS):
+            fn()
+            n += 1
+        if n == 0:
+            break
+        per.append((time.perf_counter() - t0) / n)
+        total += n
+    per.sort()
+    return per[len(per) // 2], total, per[0]
 
 
 def _torchrl_stepper(env, actions: torch.Tensor):
@@ -64,13 +81,15 @@ def bench_batched(b: int, n_uav: int, method: str, far_field: bool, min_s: float
     g = torch.Generator().manual_seed(0)
     acts = torch.rand(8, b, n_uav, 3, generator=g) * 2 - 1
     step = _torchrl_stepper(env, acts)
-    dt, n = _timed(step, min_s, max_steps, warmup=1 if method == "exact" else 2)
+    dt, n, best = _timed(step, min_s, max_steps, warmup=1 if method == "exact" else 2)
     return {"front_end": "IRSUAVBatchedEnv", "B": b, "U": n_uav, "assignment": method, "far_field": far_field,
-            "ms_per_step": dt * 1e3, "env_steps_per_s": b / dt, "steps_timed": n}
+            "executor": env.sim.executor, "ms_per_step": dt * 1e3, "env_steps_per_s": b / dt,
+            "best_env_steps_per_s": b / best, "steps_timed": n}
 
 
-def bench_parallel(n_uav: int, method: str, wrapped: bool, min_s: float, max_steps: int) -> dict:
-    env = IRSUAVParallelEnv(n_uav=n_uav, assignment=method, seed=0)
+def bench_parallel(n_uav: int, method: str, wrapped: bool, min_s: float, max_steps: int, far_field: bool = False,
+                   executor: str = "auto") -> dict:
+    env = IRSUAVParallelEnv(n_uav=n_uav, assignment=method, seed=0, executor=executor, channel={"far_field": far_field})
     rng = np.random.default_rng(0)
     acts = rng.uniform(-1, 1, (8, n_uav, 3)).astype(np.float32)
     if wrapped:
@@ -90,15 +109,16 @@ def bench_parallel(n_uav: int, method: str, wrapped: bool, min_s: float, max_ste
             if not env.agents:
                 env.reset()
 
-    dt, n = _timed(step, min_s, max_steps, warmup=1 if method == "exact" else 5)
+    dt, n, best = _timed(step, min_s, max_steps, warmup=1 if method == "exact" else 5)
     return {"front_end": "PettingZooWrapper(IRSUAVParallelEnv)" if wrapped else "IRSUAVParallelEnv (raw loop)",
-            "B": 1, "U": n_uav, "assignment": method, "far_field": False,
-            "ms_per_step": dt * 1e3, "env_steps_per_s": 1 / dt, "steps_timed": n}
+            "B": 1, "U": n_uav, "assignment": method, "far_field": far_field, "executor": env.sim.executor,
+            "ms_per_step": dt * 1e3, "env_steps_per_s": 1 / dt, "best_env_steps_per_s": 1 / best, "steps_timed": n}
 
 
 def breakdown(b: int, n_uav: int, method: str, far_field: bool, min_s: float) -> dict:
-    """ms per step of Simulator.step and, at the same state, of its channel and assignment calls."""
-    sim = Simulator(build_config(n_uav=n_uav, assignment=method, channel={"far_field": far_field}), b, seed=0)
+    """ms per step of Simulator.step (the torch core) and, at the same state, of its channel and
+    assignment calls."""
+    sim = Simulator(build_config(n_uav=n_uav, assignment=method, channel={"far_field": far_field}), b, seed=0, executor="torch")
     a = torch.rand(b, n_uav, 3, generator=torch.Generator().manual_seed(0)) * 2 - 1
 
     def step():
@@ -106,11 +126,11 @@ def breakdown(b: int, n_uav: int, method: str, far_field: bool, min_s: float) ->
         if bool(out.done.any()):
             sim.reset(out.done)
 
-    total, _ = _timed(step, min_s, 10**6)
+    total, _, _ = _timed(step, min_s, 10**6)
     tpos, _ = sim.train_kinematics()
-    ch, _ = _timed(lambda: channel_weights(sim.cfg, sim.bs, sim.uav, tpos), min_s, 10**6)
+    ch, _, _ = _timed(lambda: channel_weights(sim.cfg, sim.bs, sim.uav, tpos), min_s, 10**6)
     w = channel_weights(sim.cfg, sim.bs, sim.uav, tpos)
-    asg, _ = _timed(lambda: assign(w, method, rel_gap=sim.cfg.assignment_rel_gap), min_s, 10**6)
+    asg, _, _ = _timed(lambda: assign(w, method, rel_gap=sim.cfg.assignment_rel_gap), min_s, 10**6)
     return {"B": b, "U": n_uav, "assignment": method, "far_field": far_field, "step_ms": total * 1e3,
             "channel_ms": ch * 1e3, "assignment_ms": asg * 1e3, "rest_ms": (total - ch - asg) * 1e3}
 
@@ -181,10 +201,14 @@ def main() -> None:
                 if method == "exact" and (b > 256 or (u == 4 and b > 1)):
                     continue  # CP-SAT per instance: seconds per step (see the notes)
                 rows.append(bench_batched(b, u, method, False, args.min_s, 10**6 if method == "fast" else 3))
-            rows.append(bench_parallel(u, method, False, args.min_s, 10**6 if method == "fast" else 20))
-            rows.append(bench_parallel(u, method, True, args.min_s, 10**6 if method == "fast" else 20))
+            cap = 10**6 if method == "fast" else 20
+            rows.append(bench_parallel(u, method, False, args.min_s, cap))
+            if method == "fast" and u == 1:  # the same loop on the torch core, for the ratio
+                rows.append(bench_parallel(u, method, False, args.min_s, cap, executor="torch"))
+            rows.append(bench_parallel(u, method, True, args.min_s, cap))
         for b in sizes:
             rows.append(bench_batched(b, u, "fast", True, args.min_s, 10**6))
+        rows.append(bench_parallel(u, "fast", False, args.min_s, 10**6, far_field=True))
     parts = [breakdown(b, 1, "fast", ff, args.min_s) for b in sizes for ff in (False, True)]
     meta = {
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
@@ -193,11 +217,12 @@ def main() -> None:
         "loadavg_end": os.getloadavg(),
     }
     print(f"# bench_env  {meta}")
-    print("| front-end | B | U | assignment | channel | ms/step | env-steps/s |")
-    print("|---|---:|---:|---|---|---:|---:|")
+    print("| front-end | B | U | assignment | channel | executor | ms/step | env-steps/s (median) | best window |")
+    print("|---|---:|---:|---|---|---|---:|---:|---:|")
     for r in rows:
         ch = "far_field" if r["far_field"] else "exact"
-        print(f"| {r['front_end']} | {r['B']} | {r['U']} | {r['assignment']} | {ch} | {r['ms_per_step']:.3f} | {r['env_steps_per_s']:,.0f} |")
+        print(f"| {r['front_end']} | {r['B']} | {r['U']} | {r['assignment']} | {ch} | {r['executor']} | {r['ms_per_step']:.3f} "
+              f"| {r['env_steps_per_s']:,.0f} | {r['best_env_steps_per_s']:,.0f} |")
     print("\n| Simulator.step, U=1, fast | B | channel | step ms | channel ms | assignment ms | rest ms |")
     print("|---|---:|---|---:|---:|---:|---:|")
     for p in parts:

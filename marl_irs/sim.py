@@ -322,6 +322,7 @@ class Simulator:
             raise ValueError(f"executor = 'numpy' cannot run this simulator: {why}; use 'torch' or 'auto'")
         self.executor = "numpy" if executor == "numpy" or (executor == "auto" and why is None) else "torch"
         self._np = sim_np.SingleEnvExecutor(self) if self.executor == "numpy" else None
+        self._paper_start: tuple | None = None
         self.reset()
 
     # ------------------------------------------------------------------ scenarios / reset
@@ -360,15 +361,22 @@ class Simulator:
             n = int(idx.numel())
             if n == 0:
                 return self.observation()
-        sc = scenario if scenario is not None else self.sample_scenarios(n)
-        if sc.batch_size != n:
-            raise ValueError(f"scenario has batch {sc.batch_size}, {n} environments are being reset")
-        from marl_irs.scenario import scenario_to
+        # the paper layout starts every episode alike: one environment keeps its first slot
+        cached = self._np is not None and scenario is None and self._paper is not None and self.cfg.assignment != "random"
+        if cached and self._paper_start is not None:
+            sc, seg, pos0, tan0, rates0, train_of0 = self._paper_start
+        else:
+            sc = scenario if scenario is not None else self.sample_scenarios(n)
+            if sc.batch_size != n:
+                raise ValueError(f"scenario has batch {sc.batch_size}, {n} environments are being reset")
+            from marl_irs.scenario import scenario_to
 
-        sc = scenario_to(sc, self.dtype, self.device)
-        seg = track_segments(*_gather_tracks(sc.trains))
-        pos0, tan0 = point_on_segments(seg, sc.trains.s_m)
-        rates0, train_of0 = self._slot_rates(sc.bs_m, sc.uav_start_m, pos0)
+            sc = scenario_to(sc, self.dtype, self.device)
+            seg = track_segments(*_gather_tracks(sc.trains))
+            pos0, tan0 = point_on_segments(seg, sc.trains.s_m)
+            rates0, train_of0 = self._slot_rates(sc.bs_m, sc.uav_start_m, pos0)
+            if cached:  # never written in place: B = 1 resets replace these tensors
+                self._paper_start = (sc, seg, pos0, tan0, rates0, train_of0)
         if full:
             self.bs = sc.bs_m.clone()
             self.uav = sc.uav_start_m.clone()
@@ -533,6 +541,8 @@ class Simulator:
 
     def observation(self) -> Tensor:
         """``[B, U, obs_dim]``: see the module docstring and :meth:`obs_layout`."""
+        if self._np is not None:
+            return torch.from_numpy(self._np.observation_now()[None])
         own, shared, tail = self._shared()
         b, u = self.batch_size, self.n_uav
         parts = [own, shared.unsqueeze(1).expand(b, u, shared.shape[-1])]

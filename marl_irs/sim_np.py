@@ -128,7 +128,7 @@ class SingleEnvExecutor:
         # element offsets [N, 2] (n = i * ny + j, DESIGN.md §2) and their squared norms
         self.off_xy = np.stack([np.repeat(i * p.dx_m, p.ny), np.tile(j * p.dy_m, p.nx)], -1)
         self.off_sq = (self.off_xy**2).sum(-1)
-        self.off_2xy = 2.0 * self.off_xy
+        self.off_2xy_t = 2.0 * self.off_xy.T  # [2, N]
         d_bu, d_ut = p.exponents()
         self.q = p.pattern_exponent
         c_b, c_t = 0.5 * (self.q + d_bu), 0.5 * (self.q + d_ut)
@@ -141,21 +141,26 @@ class SingleEnvExecutor:
         self.others = sim._others.numpy()
         self.numpy_slot = cfg.n_uav == 1 and cfg.assignment == "fast" and cfg.phase_bits is None
         self.ar_m = np.arange(cfg.n_train)
+        self.ar_n = np.arange(cfg.n_uav * p.n_elements)
         self.train_ids = np.arange(cfg.n_train)
         self.inv_v = self.dt(sim._inv_v)
         self.dt_s = self.dt(cfg.dt_s)
         self.step_m = cfg.uav.v_max_mps * cfg.dt_s
-        self._tracks_key: tuple[int, ...] | None = None
-        self._tracks_cache: tuple[np.ndarray, ...] = ()
+        self._tracks_src: tuple | None = None
+        self._tracks_cache: tuple = ()
 
     # ------------------------------------------------------------------ physics
     def _log_dz(self, dz: np.ndarray) -> np.ndarray:
         """``q log dz``; blocked links (``dz <= 0``: F = 0) get ``LOG_FLOOR``."""
-        return np.where(dz > 0, self.q * np.log(np.maximum(dz, _TINY64)), LOG_FLOOR)
+        out = self.q * np.log(np.maximum(dz, _TINY64))
+        if not (dz > 0).all():
+            out[dz <= 0] = LOG_FLOOR
+        return out
 
-    def weights(self, bs: np.ndarray, uav: np.ndarray, tpos: np.ndarray) -> np.ndarray:
-        """``w [U*N, M]`` of :func:`marl_irs.channel.element_weights` (float64 math, simulator
-        dtype out); with ``far_field`` a stride-0 view for one UAV, as the torch core returns.
+    def weights_t(self, bs: np.ndarray, uav: np.ndarray, tpos: np.ndarray) -> np.ndarray:
+        """``w.T [M, U*N]`` (train-major) of :func:`marl_irs.channel.element_weights`: float64
+        math, the simulator's dtype out; with ``far_field`` and one UAV a stride-0 view over the
+        elements, as the torch core returns.
 
         ``log g = log C + q log dz_b - (q + delta_bu)/2 log d_b^2 + q log dz_t - (q + delta_ut)/2
         log d_t^2`` (eq. 1, 4, 5) with ``|c + o_n - x|^2 = |c - x|^2 + 2 (c - x) . o_n + |o_n|^2``
@@ -168,35 +173,41 @@ class SingleEnvExecutor:
         lz = self._log_dz(v[..., 2])  # q log dz (pattern of both hops), [U, 1 + M]
         head = (self.log_c + lz[:, :1]) + lz[:, 1:]  # [U, M]
         s2 = (v * v).sum(-1)  # [U, 1 + M] squared centre distances
-        if not p.far_field:  # [U, N, 1 + M] per element: |v|^2 + 2 v . o_n + |o_n|^2
-            s2 = (s2[:, None, :] + self.off_sq[:, None]) + self.off_2xy @ v[..., :2].transpose(0, 2, 1)
-        e = np.log(np.maximum(s2, self.eps2)) * self.coef  # (q + delta)/2 log d^2 per hop
-        log_g = (head[:, None, :] if not p.far_field else head) - e[..., :1] - e[..., 1:]
+        if p.far_field:
+            e = np.log(np.maximum(s2, self.eps2)) * self.coef  # (q + delta)/2 log d^2 per hop
+            log_g = head - e[:, :1] - e[:, 1:]  # [U, M]
+        else:  # [U, 1 + M, N] per element: |v|^2 + 2 v . o_n + |o_n|^2
+            s2 = (s2[:, :, None] + self.off_sq) + v[..., :2] @ self.off_2xy_t
+            e = np.log(np.maximum(s2, self.eps2)) * self.coef[:, None]
+            log_g = (head[:, :, None] - e[:, :1]) - e[:, 1:]  # [U, M, N]
         log_g = np.minimum(np.maximum(log_g, LOG_FLOOR), LOG_CEIL)
         w = np.logaddexp(0.0, log_g) * self.to_rate if self.cfg.rate_model == "additive" else np.exp(0.5 * log_g)
         w = w.astype(self.dt)
-        n_uav, m = uav.shape[0], tpos.shape[0]
+        n_uav, m, n = uav.shape[0], tpos.shape[0], p.n_elements
         if p.far_field:
-            return np.broadcast_to(w[:, None, :], (n_uav, p.n_elements, m)).reshape(n_uav * p.n_elements, m)
-        return w.reshape(n_uav * p.n_elements, m)
+            return np.broadcast_to(w.T[:, :, None], (m, n_uav, n)).reshape(m, n_uav * n)
+        return (w[0] if n_uav == 1 else w.transpose(1, 0, 2).reshape(m, n_uav * n))
 
-    def assign_one_class(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """The ``fast`` assignment ``(train_of [N], served [M])`` of weights ``w [N, M]`` whose
-        elements form one class (every train's weights within ``FAST_CLASS_RTOL`` of each other,
-        or identical: a stride-0 view), as :func:`marl_irs.assignment._fast_counts` gives it;
-        ``None`` for several classes (the torch core solves those)."""
-        n, m = w.shape
-        if n > 1 and w.strides[0] == 0:  # identical elements (far field)
-            h = w[0]
-        else:
-            if not bool((w.max(0) <= w.min(0) * (1.0 + FAST_CLASS_RTOL)).all()):
-                return None
-            h = w.sum(0) / w.dtype.type(n)
-        k = fill_class(np.maximum(h, np.finfo(w.dtype).tiny), n)
+    def weights(self, bs: np.ndarray, uav: np.ndarray, tpos: np.ndarray) -> np.ndarray:
+        """``w [U*N, M]``: :meth:`weights_t` transposed (a view)."""
+        return self.weights_t(bs, uav, tpos).T
+
+    def assign_one_class(self, wt: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The ``fast`` assignment ``(train_of [N], served [M])`` for train-major weights
+        ``wt = w.T [M, N]`` whose elements form one class (every train's weights within
+        ``FAST_CLASS_RTOL`` of each other, or identical: a stride-0 view), as
+        :func:`marl_irs.assignment._fast_counts` gives it; ``None`` for several classes (the
+        torch core solves those)."""
+        m, n = wt.shape
+        tiny = np.finfo(wt.dtype).tiny
+        if n > 1 and wt.strides[1] == 0:  # identical elements (far field)
+            k = fill_class(np.maximum(wt[:, 0], tiny), n)
+            return np.repeat(self.train_ids, k), (k * wt[:, 0]).astype(wt.dtype)
+        if not bool((wt.max(1) <= wt.min(1) * (1.0 + FAST_CLASS_RTOL)).all()):
+            return None
+        k = fill_class(np.maximum(wt.sum(1) / wt.dtype.type(n), tiny), n)
         train_of = np.repeat(self.train_ids, k)
-        if w.strides[0] == 0:
-            return train_of, (k * h).astype(w.dtype)
-        return train_of, np.bincount(train_of, weights=w[np.arange(n), train_of], minlength=m).astype(w.dtype)
+        return train_of, np.bincount(train_of, weights=wt[train_of, self.ar_n], minlength=m).astype(wt.dtype)
 
     def slot_rates(self, bs: np.ndarray, uav: np.ndarray, tpos: np.ndarray, seed: int | None) -> tuple[np.ndarray, np.ndarray]:
         """Train rates ``[M]`` (bit/s) and ``train_of [U*N]``: :func:`marl_irs.sim.slot_rates`.
@@ -209,8 +220,7 @@ class SingleEnvExecutor:
         """
         cfg = self.cfg
         if self.numpy_slot:
-            w = self.weights(bs, uav, tpos)
-            one = self.assign_one_class(w)
+            one = self.assign_one_class(self.weights_t(bs, uav, tpos))
             if one is not None:
                 train_of, served = one
                 if cfg.rate_model == "additive":
@@ -224,18 +234,23 @@ class SingleEnvExecutor:
         return rates[0].numpy(), train_of[0].numpy()
 
     # ------------------------------------------------------------------ the slot
-    def _tracks(self) -> tuple[np.ndarray, ...]:
-        """numpy views of the track segments and train speeds (they change only at reset,
-        which replaces the tensors or writes into them: views see both)."""
+    def _tracks(self) -> tuple:
+        """Per-episode constants: numpy views of the track segments, train speeds and BS, and,
+        when every train has one segment (straight tracks), that segment's start, tangent, arc
+        length and the train velocities. Rebuilt when reset replaces those tensors."""
         sim = self.sim
-        key = (id(sim._seg), id(sim.trains.v_mps), id(sim.bs))
-        if key != self._tracks_key:
+        src = (sim._seg, sim.trains.v_mps, sim.bs)
+        if self._tracks_src is None or any(x is not y for x, y in zip(src, self._tracks_src)):
             seg = sim._seg
-            self._tracks_cache = (
-                seg.cum_len.numpy()[0], seg.first.numpy()[0], seg.last.numpy()[0], seg.start.numpy()[0],
-                seg.tangent.numpy()[0], seg.s0.numpy()[0], sim.trains.v_mps.numpy()[0], sim.bs.numpy()[0],
-            )
-            self._tracks_key = key
+            first, last = seg.first.numpy()[0], seg.last.numpy()[0]
+            views = (seg.cum_len.numpy()[0], first, last, seg.start.numpy()[0], seg.tangent.numpy()[0], seg.s0.numpy()[0])
+            v_mps, bs = sim.trains.v_mps.numpy()[0], sim.bs.numpy()[0]
+            single = None
+            if bool((first == last).all()):
+                tan = views[4][self.ar_m, first]
+                single = (views[3][self.ar_m, first], tan, views[5][self.ar_m, first], tan * v_mps[:, None])
+            self._tracks_cache = (views, single, v_mps, bs)
+            self._tracks_src = src
         return self._tracks_cache
 
     def _move(self, uav: np.ndarray, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -261,14 +276,19 @@ class SingleEnvExecutor:
         u = sim.n_uav
         act = action.detach().cpu().numpy() if isinstance(action, torch.Tensor) else np.asarray(action)
         act = act.reshape(u, 3)
-        cum_len, first, last, start, tangent, s0, v_mps, bs = self._tracks()
+        views, single, v_mps, bs = self._tracks()
         # 1. trains (TrainState.advanced + geometry.point_on_segments)
         tr = sim.trains
         s = tr.s_m.numpy()[0] + v_mps * self.dt_s
-        k = np.minimum(np.maximum((cum_len <= s[:, None]).sum(-1) - 1, first), last)
-        tan = tangent[self.ar_m, k]
-        tpos = start[self.ar_m, k] + tan * (s - s0[self.ar_m, k])[:, None]
-        tvel = tan * v_mps[:, None]
+        if single is not None:  # one segment per train: its line, extended beyond the ends
+            start, tan, s0, tvel = single
+            tpos = start + tan * (s - s0)[:, None]
+        else:
+            cum_len, first, last, start, tangent, s0 = views
+            k = np.minimum(np.maximum((cum_len <= s[:, None]).sum(-1) - 1, first), last)
+            tan = tangent[self.ar_m, k]
+            tpos = start[self.ar_m, k] + tan * (s - s0[self.ar_m, k])[:, None]
+            tvel = tan * v_mps[:, None]
         sim.trains = type(tr)(tr.vertices, tr.cum_len, tr.track_of, torch.from_numpy(s[None]), tr.v_mps)
         sim._tpos, sim._tvel = torch.from_numpy(tpos[None]), torch.from_numpy(tvel[None])
         # 2. UAVs (geometry.move_uavs: C6, C7) and separation
@@ -324,20 +344,28 @@ class SingleEnvExecutor:
             left, np.array(n_viol), np.array(penalty, dtype=dt),
         )
 
+    def observation_now(self) -> np.ndarray:
+        """``[U, obs_dim]`` of the simulator's current state."""
+        sim = self.sim
+        return self.observation(
+            sim.uav.numpy()[0], sim.bs.numpy()[0], sim._tpos.numpy()[0], sim._tvel.numpy()[0], int(sim.t.numpy()[0]),
+            float(sim.min_rate.numpy()[0]),
+        )
+
     def observation(
         self, uav: np.ndarray, bs: np.ndarray, tpos: np.ndarray, tvel: np.ndarray, t: int, min_rate: float
     ) -> np.ndarray:
         """``[U, obs_dim]``: :meth:`marl_irs.sim.Simulator.observation` of this state."""
         sim = self.sim
-        u, m = sim.n_uav, sim.n_train
+        dt = self.dt
+        u = sim.n_uav
         own = (uav - self.centre) * self.inv
-        obs = np.empty((u, sim.obs_dim), dtype=self.dt)
-        obs[:, 0:3] = own
-        obs[:, 3:6] = (bs - self.centre) * self.inv
-        obs[:, 6 : 6 + 2 * m] = ((tpos[:, :2] - self.centre[:2]) * self.inv[:2]).reshape(-1)
-        obs[:, 6 + 2 * m : 6 + 4 * m] = (tvel[:, :2] * self.inv_v).reshape(-1)
-        if u > 1:
-            obs[:, 6 + 4 * m : -2] = own[self.others].reshape(u, 3 * (u - 1))
-        obs[:, -2] = self.dt(t) / self.dt(sim.horizon)
-        obs[:, -1] = np.log1p(self.dt(min_rate) / self.dt(sim.reward_scale_bps))
-        return obs
+        shared = np.concatenate([
+            (bs - self.centre) * self.inv, ((tpos[:, :2] - self.centre[:2]) * self.inv[:2]).reshape(-1),
+            (tvel[:, :2] * self.inv_v).reshape(-1),
+        ])
+        tail = np.array([dt(t) / dt(sim.horizon), np.log1p(dt(min_rate) / dt(sim.reward_scale_bps))], dtype=dt)
+        if u == 1:
+            return np.concatenate([own[0], shared, tail])[None]
+        parts = [own, np.repeat(shared[None], u, 0), own[self.others].reshape(u, 3 * (u - 1)), np.repeat(tail[None], u, 0)]
+        return np.concatenate(parts, -1)

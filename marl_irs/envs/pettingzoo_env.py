@@ -130,7 +130,10 @@ class IRSUAVParallelEnv(ParallelEnv):
         if unknown:
             raise ValueError(f"actions for unknown agents {sorted(unknown)}: agents are {self.possible_agents}")
         zero = self._zero_action
-        act = np.stack([np.asarray(actions.get(a, zero), dtype=np.float32).reshape(3) for a in self.possible_agents])
+        if len(self.possible_agents) == 1:
+            act = np.asarray(actions.get(self.possible_agents[0], zero), dtype=np.float32).reshape(1, 3)
+        else:
+            act = np.stack([np.asarray(actions.get(a, zero), dtype=np.float32).reshape(3) for a in self.possible_agents])
         out = self.sim.step_arrays(act)
         self.last_step = out
         agents = self.agents

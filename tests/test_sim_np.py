@@ -1,0 +1,215 @@
+"""The single-environment numpy executor (marl_irs.sim_np) against the torch core it mirrors."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from marl_irs.assignment import _count_split, solve
+from marl_irs.channel import ChannelParams, element_weights
+from marl_irs.config import EnvConfig
+from marl_irs.envs import IRSUAVParallelEnv
+from marl_irs.envs.pettingzoo_env import build_config
+from marl_irs.sim import Simulator
+from marl_irs.sim_np import fill_class
+
+SMALL = {"nx": 3, "ny": 3}
+
+
+def _executor(cfg: EnvConfig, seed: int = 0):
+    return Simulator(cfg, 1, seed=seed, executor="numpy")._np
+
+
+def _geometry(g: torch.Generator, n: int, n_uav: int, n_train: int, dtype=torch.float64):
+    """Random BS / UAVs / trains, with a share of extreme cases: a UAV straight above a train
+    (horizontal offset 0, then 1 mm), a train at the UAV's altitude (blocked link, F = 0) and a UAV
+    within millimetres of the BS."""
+    out = []
+    for i in range(n):
+        bs = torch.tensor([550.0, 350.0, 0.0], dtype=dtype)
+        uav = torch.stack([torch.rand(n_uav, generator=g) * 1100, torch.rand(n_uav, generator=g) * 700,
+                           50 + torch.rand(n_uav, generator=g) * 300], -1).to(dtype)
+        tr = torch.stack([torch.rand(n_train, generator=g) * 1100 - 200, torch.rand(n_train, generator=g) * 20 - 10,
+                          torch.zeros(n_train)], -1).to(dtype)
+        kind = i % 6
+        if kind == 1:
+            tr[0, :2] = uav[0, :2]
+        elif kind == 2:
+            tr[0, :2] = uav[0, :2] + 1e-3
+        elif kind == 3:
+            tr[0, 2] = uav[0, 2]  # on the IRS plane: cos(theta) = 0
+        elif kind == 4:
+            uav[0] = bs + torch.tensor([1e-3, 0.0, 50.0], dtype=dtype)
+            uav[0, 2] = 1e-3  # below l_min: the channel does not care
+        out.append((bs, uav, tr))
+    return out
+
+
+@pytest.mark.parametrize("model,far,n_uav", list(itertools.product(["additive", "coherent"], [False, True], [1, 2])))
+def test_weights_match_element_weights(model, far, n_uav):
+    """Per-element weights equal marl_irs.channel.element_weights (float64 to 1e-9, float32 to
+    1e-5), finite and >= 0, including a UAV above a train, blocked links and near-zero distances."""
+    ch = ChannelParams(nx=4, ny=5, far_field=far)
+    g = torch.Generator().manual_seed(3)
+    for dtype, rtol in ((torch.float64, 1e-9), (torch.float32, 1e-5)):
+        cfg = EnvConfig(n_uav=n_uav, n_train=3, channel=ch, rate_model=model)
+        ex = Simulator(cfg, 1, seed=0, dtype=dtype, executor="numpy")._np
+        for bs, uav, tr in _geometry(g, 12, n_uav, 3, dtype):
+            ref = element_weights(bs, uav, tr, ch, model).numpy()
+            got = ex.weights(bs.numpy(), uav.numpy(), tr.numpy())
+            assert got.shape == ref.shape == (n_uav * ch.n_elements, 3) and got.dtype == ref.dtype
+            assert np.isfinite(got).all() and (got >= 0).all()
+            np.testing.assert_allclose(got, ref, rtol=rtol, atol=1e-30)
+            if far and n_uav == 1:
+                assert got.strides[0] == 0  # the stride-0 view the fast solver recognises
+
+
+def test_fill_class_is_count_split_and_optimal():
+    """Counts equal the torch core's _count_split on random weights, and match enumeration of
+    every split on small ones."""
+    rng = np.random.default_rng(0)
+    for _ in range(400):
+        m = int(rng.integers(1, 9))
+        n = int(rng.integers(m, 60))
+        h = rng.uniform(0.01, 1.0, m) * (10.0 ** rng.integers(-6, 7))
+        if rng.random() < 0.3:
+            h[:] = h[0]  # ties
+        k = fill_class(h, n)
+        ref = _count_split(torch.from_numpy(h)[None], n)[0].numpy()
+        assert k.sum() == n and (k >= 0).all()
+        np.testing.assert_array_equal(k, ref)
+        if m <= 3 and n <= 12:
+            best = max(min(c * x for c, x in zip(cs, h)) for cs in itertools.product(range(n + 1), repeat=m) if sum(cs) == n)
+            assert (k * h).min() == pytest.approx(best, rel=1e-12)
+
+
+def test_one_class_assignment_matches_fast_solver():
+    """On one UAV's weights the executor's assignment is solve(w, "fast")'s (same train_of and
+    served weight), for paper-geometry weights and for the far field's identical elements."""
+    g = torch.Generator().manual_seed(5)
+    for far in (False, True):
+        cfg = EnvConfig(channel=ChannelParams(far_field=far))
+        ex = _executor(cfg)
+        for bs, uav, tr in _geometry(g, 30, 1, 4, torch.float32):
+            wt = ex.weights_t(bs.numpy(), uav.numpy(), tr.numpy())
+            w = wt.T
+            got = ex.assign_one_class(wt)
+            if got is None:  # the elements are not alike (a train right below): the torch core
+                assert not far
+                continue
+            ref = solve(torch.from_numpy(np.ascontiguousarray(w)), "fast")
+            np.testing.assert_array_equal(got[0], ref.train_of.numpy())
+            np.testing.assert_allclose(got[1], ref.served.numpy(), rtol=2e-6)
+
+
+CONFIGS = [
+    {},
+    {"rate_model": "coherent"},
+    {"channel": {"far_field": True}},
+    {"reward": "paper"},
+    {"layout": "random", "n_train": 8},
+    {"n_uav": 2},
+    {"n_uav": 3, "layout": "random", "channel": SMALL},
+    {"assignment": "exact", "channel": SMALL},
+    {"assignment": "random", "channel": SMALL},
+    {"rate_model": "coherent", "phase_bits": 2, "channel": SMALL},
+    {"n_uav": 2, "uav": {"separation": "hard"}, "channel": SMALL},
+]
+
+
+@pytest.mark.parametrize("kw", CONFIGS, ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()) or "paper")
+def test_rollouts_match_torch_executor(kw):
+    """Same seed and actions (many outside [-1, 1], NaN): the numpy and torch executors give
+    the same trajectories, rates, rewards and flags over two episodes. One UAV with ``fast``
+    (computed in numpy) agrees to float rounding; the slots it delegates to the torch core are
+    the torch core's exactly."""
+    cfg = build_config(horizon=20, **kw)
+    own = cfg.n_uav == 1 and cfg.assignment == "fast" and cfg.phase_bits is None
+    a = Simulator(cfg, 1, seed=4, executor="torch", record_paths=True)
+    b = Simulator(cfg, 1, seed=4, executor="numpy", record_paths=True)
+    assert (a.executor, b.executor) == ("torch", "numpy")
+    g = torch.Generator().manual_seed(1)
+    for k in range(40):
+        act = 1.5 * torch.randn(1, cfg.n_uav, 3, generator=g)
+        if k % 7 == 3:
+            act[0, 0, 1] = math.nan
+        oa, ob = a.step(act), b.step(act)
+        if own:
+            torch.testing.assert_close(b.uav, a.uav, rtol=0, atol=2e-4)
+            for f in ("rates", "min_rate", "reward"):
+                torch.testing.assert_close(getattr(ob, f), getattr(oa, f), rtol=2e-5, atol=1e-9)
+            torch.testing.assert_close(ob.obs, oa.obs, rtol=1e-4, atol=1e-5)
+        else:
+            assert torch.equal(b.uav, a.uav)
+            assert torch.equal(ob.train_of, oa.train_of)
+            torch.testing.assert_close(ob.rates, oa.rates, rtol=1e-6, atol=0)
+            torch.testing.assert_close(ob.reward, oa.reward, rtol=1e-5, atol=1e-7)
+            torch.testing.assert_close(ob.obs, oa.obs, rtol=1e-5, atol=1e-6)
+        for f in ("terminated", "truncated", "left_band", "separation_violations"):
+            assert torch.equal(getattr(ob, f), getattr(oa, f)), f
+        for x in (ob.obs, ob.reward, ob.rates, ob.penalty):
+            assert x.shape[0] == 1 and torch.isfinite(x).all()
+        assert ob.obs.dtype == oa.obs.dtype and ob.train_of.dtype == oa.train_of.dtype
+        assert torch.equal(b.t, a.t) and torch.equal(b.done, a.done)
+        assert torch.equal(b.path, a.path) if not own else torch.allclose(b.path, a.path, atol=2e-4)
+        if bool(oa.done[0]):
+            a.reset()
+            b.reset()
+    assert int(b.episode[0]) >= 1
+
+
+def test_executor_choice_and_errors():
+    cfg = EnvConfig(channel=ChannelParams(**SMALL))
+    assert Simulator(cfg, 1).executor == "numpy"
+    assert Simulator(cfg, 2).executor == "torch"
+    assert Simulator(cfg, 1, executor="torch").executor == "torch"
+    with pytest.raises(ValueError, match="executor = 'numpy' cannot run this simulator: batch_size = 3"):
+        Simulator(cfg, 3, executor="numpy")
+    with pytest.raises(ValueError, match="executor = 'jax' is not allowed"):
+        Simulator(cfg, 1, executor="jax")
+    with pytest.raises(ValueError, match="step_arrays runs one environment"):
+        Simulator(cfg, 2).step_arrays(np.zeros((1, 3)))
+    assert IRSUAVParallelEnv(channel=SMALL).sim.executor == "numpy"
+    assert IRSUAVParallelEnv(channel=SMALL, executor="torch").sim.executor == "torch"
+
+
+def test_parallel_env_executors_agree_and_stay_finite():
+    """10^4 ParallelEnv steps with random and extreme actions (1e30, inf, NaN) on random
+    layouts: finite, within v_max and the band, and the torch executor sees the same episode."""
+    kw = {"layout": "random", "channel": SMALL, "horizon": 50, "uav": {"separation": "none"}}
+    envs = [IRSUAVParallelEnv(executor=e, seed=2, **kw) for e in ("auto", "torch")]
+    for e in envs:
+        e.reset(seed=11)
+    rng = np.random.default_rng(0)
+    cfg = envs[0].cfg
+    step = cfg.uav.v_max_mps * cfg.dt_s
+    lo, hi = cfg.uav.l_min_m, cfg.uav.l_max_m
+    for k in range(10_000):
+        a = rng.normal(size=3).astype(np.float32) * 3
+        kind = k % 5
+        if kind == 1:
+            a = np.sign(a) * np.float32(1e30)
+        elif kind == 2:
+            a[:] = np.nan
+        elif kind == 3:
+            a = np.sign(a) * np.float32(np.inf)
+        env = envs[0]
+        prev = env.sim.uav.clone()
+        obs, rew, term, trunc, info = env.step({"uav_0": a})
+        assert np.isfinite(obs["uav_0"]).all() and math.isfinite(rew["uav_0"])
+        assert np.isfinite(info["uav_0"]["rates"]).all() and info["uav_0"]["elements_per_train"].sum() == cfg.n_elements
+        assert float(torch.linalg.vector_norm(env.sim.uav - prev)) <= step * (1 + 1e-5)
+        assert lo <= float(env.sim.uav[0, 0, 2]) <= hi
+        if k < 400:  # the torch executor on the same episode
+            o2, r2, *_ = envs[1].step({"uav_0": a})
+            np.testing.assert_allclose(o2["uav_0"], obs["uav_0"], rtol=1e-4, atol=1e-5)
+            assert r2["uav_0"] == pytest.approx(rew["uav_0"], rel=1e-4, abs=1e-9)
+        if term["uav_0"] or trunc["uav_0"]:
+            env.reset()
+            if k < 400:
+                envs[1].reset()
+    assert int(envs[0].sim.episode[0]) >= 150
