@@ -136,6 +136,8 @@ class SingleEnvExecutor:
         self.log_c = p.log_gain_constant()
         self.eps2 = p.min_dist_m**2
         self.to_rate = p.bandwidth_hz / math.log(2.0)
+        # below this log g, log(1 + g) = g within a quarter of the output dtype's epsilon
+        self.log_g_linear = math.log(0.5 * float(np.finfo(self.dt).eps))
         self.centre = sim._centre.numpy()
         self.inv = sim._inv.numpy()
         self.others = sim._others.numpy()
@@ -181,7 +183,12 @@ class SingleEnvExecutor:
             e = np.log(np.maximum(s2, self.eps2)) * self.coef[:, None]
             log_g = (head[:, :, None] - e[:, :1]) - e[:, 1:]  # [U, M, N]
         log_g = np.minimum(np.maximum(log_g, LOG_FLOOR), LOG_CEIL)
-        w = np.logaddexp(0.0, log_g) * self.to_rate if self.cfg.rate_model == "additive" else np.exp(0.5 * log_g)
+        if self.cfg.rate_model == "coherent":
+            w = np.exp(0.5 * log_g)
+        elif log_g.max() <= self.log_g_linear:  # log(1 + g) = g (1 - g/2 + ...) = g to the dtype
+            w = np.exp(log_g) * self.to_rate
+        else:
+            w = np.logaddexp(0.0, log_g) * self.to_rate
         w = w.astype(self.dt)
         n_uav, m, n = uav.shape[0], tpos.shape[0], p.n_elements
         if p.far_field:
