@@ -1178,6 +1178,15 @@ def _fast_refine(wb: Tensor, start: Tensor) -> tuple[Tensor, Tensor, Tensor, Ten
     return t.T, zmin, torch.maximum(bound, zmin), served.T
 
 
+def _solve_fast_unchecked(weights: Tensor) -> Assignment:
+    """``solve(weights, "fast")`` for a floating ``[N, M]`` / ``[B, N, M]`` tensor known to be
+    finite and ``>= 0`` (the channel's output: :func:`marl_irs.sim.assign`), without the two
+    validating passes over it (~0.6 ms of the ~10 ms at ``B = 4096``). Same result."""
+    if weights.dim() not in (2, 3) or weights.shape[-1] > weights.shape[-2]:
+        return solve(weights, "fast")  # let solve() explain what is wrong
+    return _solve_fast(weights.detach(), True, weights.dim() == 3, time.perf_counter())
+
+
 def _solve_fast(w, is_torch, batched, t0) -> Assignment:
     wt = w if is_torch else torch.from_numpy(np.asarray(w, dtype=np.float64))
     wb = wt if batched else wt.unsqueeze(0)

@@ -53,7 +53,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from marl_irs.assignment import solve
+from marl_irs.assignment import _solve_fast_unchecked, solve
 from marl_irs.channel import coherent_rate, element_weights, train_rates
 from marl_irs.config import EnvConfig
 from marl_irs.geometry import (
@@ -107,11 +107,14 @@ def assign(
     n, m = weights.shape[-2:]
     batch = weights.shape[:-2]
     flat = weights if len(batch) <= 1 else weights.reshape(-1, n, m)
-    if method == "exact":
-        kw = {"rel_gap": rel_gap, "time_limit_s": time_limit_s}
+    if method == "fast" and flat.is_floating_point():  # channel weights: finite and >= 0
+        a = _solve_fast_unchecked(flat)
     else:
-        kw = {"seed": seed} if method == "random" else {}
-    a = solve(flat, method, **kw)
+        if method == "exact":
+            kw = {"rel_gap": rel_gap, "time_limit_s": time_limit_s}
+        else:
+            kw = {"seed": seed} if method == "random" else {}
+        a = solve(flat, method, **kw)
     train_of = a.train_of.reshape(*batch, n)
     if return_served:
         return train_of, a.served.reshape(*batch, m)

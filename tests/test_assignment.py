@@ -454,3 +454,17 @@ def test_paper_10000_elements_reach_1e3(seed):
     assert r.bound >= r.objective
     lp = A.lagrangian_bound(w, 1.0 / w.max(0))
     assert r.info["lp_bound"] <= lp  # no worse than the starting multipliers
+
+
+def test_fast_unchecked_equals_solve_fast():
+    """The simulator's entry (no value checks on channel weights) returns what solve() does,
+    and still explains a bad shape."""
+    g = torch.Generator().manual_seed(0)
+    for w in (torch.rand(64, 25, 4, generator=g), torch.rand(9, 3, generator=g, dtype=torch.float64),
+              torch.rand(1, 12, 3, generator=g).expand(5, 12, 3)):
+        a, b = A._solve_fast_unchecked(w), A.solve(w, "fast")
+        assert torch.equal(a.train_of, b.train_of)
+        torch.testing.assert_close(a.served, b.served, rtol=0, atol=0)
+        torch.testing.assert_close(a.bound, b.bound, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="more trains than elements"):
+        A._solve_fast_unchecked(torch.rand(3, 5))
