@@ -103,6 +103,8 @@ FAST_REFINE_GAP = 5e-3
 FAST_CLASS_RTOL = 0.05
 #: ``fast``: at most this many classes per instance (weights with more go to the refinement).
 FAST_MAX_CLASSES = 16
+#: ``fast`` with several classes: at most this many class trades per class and train
+CLASS_SWAP_ROUNDS = 4
 #: ``exact``: from this many elements on, the LP bound comes from :func:`_lp_newton` (smoothed
 #: trust-region Newton on the dual) instead of the subgradient steps of :func:`_lp_bound`.
 LP_NEWTON_MIN_N = 2_000
@@ -849,6 +851,76 @@ def _fill_class(served: Tensor, h: Tensor, cnt: Tensor) -> Tensor:
     return k
 
 
+def _class_swaps(kk: Tensor, h: Tensor, rounds: int) -> Tensor:
+    """Improve class counts ``kk [B, G, M]`` (float, integral) for class weights ``h [B, G, M]``.
+
+    Each round, the worst train ``b`` of an instance and one other train ``a`` trade: ``x``
+    elements of class ``u`` go from ``a`` to ``b`` and ``y`` of class ``v`` from ``b`` to ``a``
+    (``y = 0``: a plain move). For every ``(u, v, a)`` the pair's lower level
+    ``min(s_a - x h_ua + y h_va, s_b + x h_ub - y h_vb)`` is maximised over the box of available
+    counts (at a corner, or where the two levels meet on an edge; the meeting point rounded both
+    ways), and the best trade is made if it lifts that level above ``s_b``. The other trains are
+    untouched, so the sorted train levels rise lexicographically: the sequential class fill's
+    mis-splits (a UAV spread over trains another UAV serves better) are undone by trades the
+    element-wise moves cannot make. At most ``rounds`` rounds; stops when no instance improves.
+    """
+    b, g, m = kk.shape
+    dt, dev = h.dtype, h.device
+    tiny = torch.finfo(dt).tiny
+    ar = torch.arange(b, device=dev)
+    other = ~torch.eye(m, dtype=torch.bool, device=dev)
+    for _ in range(rounds):
+        s = (kk * h).sum(1)  # [B, M] train levels
+        sb, jb = s.min(-1)
+        # axes [B, u, v, a]: x of class u from a to b, y of class v from b to a
+        hua = h.view(b, g, 1, m)
+        hub = h.gather(2, jb.view(b, 1, 1).expand(b, g, 1)).view(b, g, 1, 1)
+        hva = h.view(b, 1, g, m)
+        hvb = h.gather(2, jb.view(b, 1, 1).expand(b, g, 1)).view(b, 1, g, 1)
+        xmax = kk.view(b, g, 1, m).expand(b, g, g, m)
+        ymax = kk.gather(2, jb.view(b, 1, 1).expand(b, g, 1)).view(b, 1, g, 1).expand(b, g, g, m)
+        sa = s.view(b, 1, 1, m)
+        sbv = sb.view(b, 1, 1, 1)
+        # levels meet: sa - x hua + y hva = sbv + x hub - y hvb
+        diff = sa - sbv
+        cx, cy = [], []
+        for yfix in (torch.zeros_like(ymax), ymax):  # edges y = 0 and y = ymax: solve for x
+            xs = (diff + yfix * (hva + hvb)) / (hua + hub).clamp_min(tiny)
+            for xr in (torch.floor(xs), torch.floor(xs) + 1.0, torch.zeros_like(xs), xmax):
+                cx.append(torch.minimum(xr.clamp_min(0.0), xmax))
+                cy.append(yfix)
+        for xfix in (torch.zeros_like(xmax), xmax):  # edges x = 0 and x = xmax: solve for y
+            ys = (xfix * (hua + hub) - diff) / (hva + hvb).clamp_min(tiny)
+            for yr in (torch.floor(ys), torch.floor(ys) + 1.0):
+                cx.append(xfix)
+                cy.append(torch.minimum(yr.clamp_min(0.0), ymax))
+        x = torch.stack(cx, -1)  # [B, u, v, a, C]
+        y = torch.stack(cy, -1)
+        lo = torch.minimum(sa.unsqueeze(-1) - x * hua.unsqueeze(-1) + y * hva.unsqueeze(-1),
+                           sbv.unsqueeze(-1) + x * hub.unsqueeze(-1) - y * hvb.unsqueeze(-1))
+        bad = (x + y <= 0) | ~other[jb].view(b, 1, 1, m, 1)  # nothing traded, or a == b
+        same = torch.eye(g, dtype=torch.bool, device=dev).view(1, g, g, 1, 1) & (y > 0)  # u == v trades cancel
+        lo = lo.masked_fill(bad | same, -math.inf)
+        val, idx = lo.reshape(b, -1).max(-1)
+        ok = val > sb * (1.0 + 4.0 * torch.finfo(dt).eps)
+        if not bool(ok.any()):
+            break
+        xs_, ys_ = x.reshape(b, -1).gather(1, idx.unsqueeze(1)).squeeze(1), y.reshape(b, -1).gather(1, idx.unsqueeze(1)).squeeze(1)
+        c = x.shape[-1]
+        flat = torch.div(idx, c, rounding_mode="floor")  # over (u, v, a)
+        a_ = flat % m
+        v_ = torch.div(flat, m, rounding_mode="floor") % g
+        u_ = torch.div(flat, m * g, rounding_mode="floor")
+        xs_ = torch.where(ok, xs_, torch.zeros_like(xs_))
+        ys_ = torch.where(ok, ys_, torch.zeros_like(ys_))
+        kk = kk.clone()
+        kk[ar, u_, a_] -= xs_
+        kk[ar, u_, jb] += xs_
+        kk[ar, v_, jb] -= ys_
+        kk[ar, v_, a_] += ys_
+    return kk
+
+
 def _blocks_to_trains(kk: Tensor, n: int) -> Tensor:
     """``train_of [B, N]`` from counts ``kk [B, G, M]`` realised as contiguous blocks: class
     ``g`` (elements in index order after classes ``< g``) gives its first ``kk[g, 0]`` elements
@@ -912,7 +984,10 @@ def _fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
         k = _fill_class(acc, hmean[:, j], ccnt[:, j])
         acc = acc + k * hmean[:, j]
         ks.append(k)
-    kk = torch.stack(ks, 1).long()  # [B, G, M], each class's row sums to its size
+    kk = torch.stack(ks, 1)  # [B, G, M], each class's row sums to its size
+    if g > 1:
+        kk = _class_swaps(kk, hmean, CLASS_SWAP_ROUNDS * g * m)
+    kk = kk.long()
     t = _blocks_to_trains(kk, n)
     own = w.gather(2, t.unsqueeze(-1)).squeeze(-1)
     served = torch.zeros(b, m, dtype=dt, device=dev).scatter_add_(1, t, own)
@@ -1155,26 +1230,35 @@ def _fast_chunk(wb: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
 
 def _fast_refine(wb: Tensor, start: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Better assignments for ``wb [B, N, M]`` whose class-count solution ``start [B, N]`` is
-    far from its bound: the better of the sequential greedy over elements and ``start``
-    followed by improving moves (:func:`_fast_batched`), the Lagrangian bound, and where that
-    is still ``FAST_REFINE_GAP`` off, price-based assignments with improving moves too."""
+    far from its bound, cheapest first: ``start`` followed by improving moves
+    (:func:`_fast_batched`) and the Lagrangian bound; where that is still ``FAST_REFINE_GAP``
+    off, price-based (LP-dual) assignments with moves and their bound; where even that is off,
+    the sequential greedy over elements (the slow stage: one step per element). The best
+    assignment seen is kept."""
     bsz, n, m = wb.shape
     wnmb = wb.reshape(bsz, n * m).T.contiguous().view(n, m, bsz)  # [N, M, B]: batch innermost
-    t, zmin, served = _fast_batched(wnmb, FAST_IMPROVE_ROUNDS)
-    candidates = [_fast_batched(wnmb, 4 * m, start=start.T.contiguous())]
+    t, zmin, served = _fast_batched(wnmb, 4 * m, start=start.T.contiguous())
     bound = _fast_bound(wnmb, zmin)
+
+    def keep(tc: Tensor, zc: Tensor, sc: Tensor, rows: Tensor) -> None:
+        nonlocal t, zmin, served
+        better = torch.zeros_like(zmin, dtype=torch.bool)
+        better[rows] = zc > zmin[rows]
+        full_t, full_z, full_s = t.clone(), zmin.clone(), served.clone()
+        full_t[:, rows], full_z[rows], full_s[:, rows] = tc, zc, sc
+        t = torch.where(better.unsqueeze(0), full_t, t)
+        zmin = torch.where(better, full_z, zmin)
+        served = torch.where(better.unsqueeze(0), full_s, served)
+
     hard = torch.nonzero(zmin < bound * (1.0 - FAST_REFINE_GAP)).squeeze(1)
     if hard.numel():
-        tp, zp, bp = _fast_price(wnmb.index_select(2, hard))
+        sub = wnmb.index_select(2, hard)
+        tp, _, bp = _fast_price(sub)
         bound[hard] = torch.minimum(bound[hard], bp)
-        full = t.clone()
-        full[:, hard] = tp
-        candidates.append(_fast_batched(wnmb, 4 * m, start=full))
-    for tc, zc, sc in candidates:
-        better = zc > zmin
-        t = torch.where(better.unsqueeze(0), tc, t)
-        zmin = torch.where(better, zc, zmin)
-        served = torch.where(better.unsqueeze(0), sc, served)
+        keep(*_fast_batched(sub, 4 * m, start=tp), hard)
+        hard = hard[zmin[hard] < bound[hard] * (1.0 - FAST_REFINE_GAP)]
+    if hard.numel():
+        keep(*_fast_batched(wnmb.index_select(2, hard), FAST_IMPROVE_ROUNDS), hard)
     return t.T, zmin, torch.maximum(bound, zmin), served.T
 
 

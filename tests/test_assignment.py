@@ -348,9 +348,9 @@ def test_fast_is_optimal_on_identical_elements_and_expanded_input():
 @pytest.mark.parametrize("n_uav", [2, 3])
 def test_fast_on_several_uavs(n_uav):
     """Several IRS (one class each, 25 elements): the fast solution is valid, never above the
-    proven optimum, its bound never below it, and at least as good as the sequential greedy
-    over elements that its refinement starts from. (Quality here is modest, 70-100 % of the
-    optimum at 25 elements per UAV: docs/results_assignment.md.)"""
+    proven optimum, its bound never below it, at least as good as the sequential greedy over
+    elements, and within a few per cent of the optimum (the class trades of _class_swaps; it
+    was 70-100 % before them)."""
     ratios = []
     for seed in range(6):
         w = paper_weights(4, 5, 100 + seed, n_uav=n_uav)
@@ -366,7 +366,26 @@ def test_fast_on_several_uavs(n_uav):
         served = served_weight(wt, f.train_of)
         assert float(served.min()) == pytest.approx(float(f.objective), rel=1e-12)
         ratios.append(float(f.objective) / r.objective)
-    assert np.median(ratios) >= 0.9, ratios
+    assert np.median(ratios) >= 0.99 and min(ratios) >= 0.95, ratios
+
+
+def test_class_swaps_undo_a_bad_split():
+    """Two UAVs each far better for one train: from the even split the trades reach the
+    comparative-advantage split; on random counts they keep every class's size, stay integral
+    and >= 0, and never lower the worst train."""
+    h = torch.tensor([[[1.0, 0.1], [0.1, 1.0]]], dtype=torch.float64)
+    kk = torch.tensor([[[50.0, 50.0], [50.0, 50.0]]], dtype=torch.float64)
+    out = A._class_swaps(kk, h, 20)
+    torch.testing.assert_close(out, torch.tensor([[[100.0, 0.0], [0.0, 100.0]]], dtype=torch.float64))
+    g = torch.Generator().manual_seed(0)
+    for _ in range(20):
+        b, gcl, m = 64, int(torch.randint(2, 5, (1,), generator=g)), int(torch.randint(2, 7, (1,), generator=g))
+        h = torch.rand(b, gcl, m, generator=g, dtype=torch.float64) ** 3 + 1e-3
+        kk = torch.randint(0, 30, (b, gcl, m), generator=g).to(torch.float64)
+        out = A._class_swaps(kk, h, 4 * gcl * m)
+        torch.testing.assert_close(out.sum(-1), kk.sum(-1))
+        assert bool((out >= 0).all()) and bool((out == out.round()).all())
+        assert bool(((out * h).sum(1).amin(-1) >= (kk * h).sum(1).amin(-1) * (1 - 1e-12)).all())
 
 
 def test_fast_many_trains_and_classes():
