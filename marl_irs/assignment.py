@@ -869,16 +869,18 @@ def _class_swaps(kk: Tensor, h: Tensor, rounds: int) -> Tensor:
     tiny = torch.finfo(dt).tiny
     ar = torch.arange(b, device=dev)
     other = ~torch.eye(m, dtype=torch.bool, device=dev)
+    same_class = torch.eye(g, dtype=torch.bool, device=dev).view(1, g, g, 1, 1)
+    kk = kk.clone()  # the caller's counts stay as they are
     for _ in range(rounds):
         s = (kk * h).sum(1)  # [B, M] train levels
         sb, jb = s.min(-1)
         # axes [B, u, v, a]: x of class u from a to b, y of class v from b to a
-        hua = h.view(b, g, 1, m)
-        hub = h.gather(2, jb.view(b, 1, 1).expand(b, g, 1)).view(b, g, 1, 1)
-        hva = h.view(b, 1, g, m)
-        hvb = h.gather(2, jb.view(b, 1, 1).expand(b, g, 1)).view(b, 1, g, 1)
+        col = jb.view(b, 1, 1).expand(b, g, 1)  # each class's entry for train b
+        hb = h.gather(2, col)
+        hua, hub = h.view(b, g, 1, m), hb.view(b, g, 1, 1)
+        hva, hvb = h.view(b, 1, g, m), hb.view(b, 1, g, 1)
         xmax = kk.view(b, g, 1, m).expand(b, g, g, m)
-        ymax = kk.gather(2, jb.view(b, 1, 1).expand(b, g, 1)).view(b, 1, g, 1).expand(b, g, g, m)
+        ymax = kk.gather(2, col).view(b, 1, g, 1).expand(b, g, g, m)
         sa = s.view(b, 1, 1, m)
         sbv = sb.view(b, 1, 1, 1)
         # levels meet: sa - x hua + y hva = sbv + x hub - y hvb
@@ -886,12 +888,14 @@ def _class_swaps(kk: Tensor, h: Tensor, rounds: int) -> Tensor:
         cx, cy = [], []
         for yfix in (torch.zeros_like(ymax), ymax):  # edges y = 0 and y = ymax: solve for x
             xs = (diff + yfix * (hva + hvb)) / (hua + hub).clamp_min(tiny)
-            for xr in (torch.floor(xs), torch.floor(xs) + 1.0, torch.zeros_like(xs), xmax):
+            fx = torch.floor(xs)
+            for xr in (fx, fx + 1.0, torch.zeros_like(xs), xmax):
                 cx.append(torch.minimum(xr.clamp_min(0.0), xmax))
                 cy.append(yfix)
         for xfix in (torch.zeros_like(xmax), xmax):  # edges x = 0 and x = xmax: solve for y
             ys = (xfix * (hua + hub) - diff) / (hva + hvb).clamp_min(tiny)
-            for yr in (torch.floor(ys), torch.floor(ys) + 1.0):
+            fy = torch.floor(ys)
+            for yr in (fy, fy + 1.0):
                 cx.append(xfix)
                 cy.append(torch.minimum(yr.clamp_min(0.0), ymax))
         x = torch.stack(cx, -1)  # [B, u, v, a, C]
@@ -899,7 +903,7 @@ def _class_swaps(kk: Tensor, h: Tensor, rounds: int) -> Tensor:
         lo = torch.minimum(sa.unsqueeze(-1) - x * hua.unsqueeze(-1) + y * hva.unsqueeze(-1),
                            sbv.unsqueeze(-1) + x * hub.unsqueeze(-1) - y * hvb.unsqueeze(-1))
         bad = (x + y <= 0) | ~other[jb].view(b, 1, 1, m, 1)  # nothing traded, or a == b
-        same = torch.eye(g, dtype=torch.bool, device=dev).view(1, g, g, 1, 1) & (y > 0)  # u == v trades cancel
+        same = same_class & (y > 0)  # u == v trades cancel
         lo = lo.masked_fill(bad | same, -math.inf)
         val, idx = lo.reshape(b, -1).max(-1)
         ok = val > sb * (1.0 + 4.0 * torch.finfo(dt).eps)
@@ -913,7 +917,6 @@ def _class_swaps(kk: Tensor, h: Tensor, rounds: int) -> Tensor:
         u_ = torch.div(flat, m * g, rounding_mode="floor")
         xs_ = torch.where(ok, xs_, torch.zeros_like(xs_))
         ys_ = torch.where(ok, ys_, torch.zeros_like(ys_))
-        kk = kk.clone()
         kk[ar, u_, a_] -= xs_
         kk[ar, u_, jb] += xs_
         kk[ar, v_, jb] -= ys_

@@ -425,7 +425,7 @@ class Simulator:
 
     def _slot_rates(self, bs: Tensor, uavs: Tensor, tpos: Tensor) -> tuple[Tensor, Tensor]:
         """:func:`slot_rates` of this config (by the numpy executor for one environment)."""
-        if self._np is None or bs.shape[0] != 1:
+        if self._np is None:
             return slot_rates(self.cfg, bs, uavs, tpos, seed=self._assign_seed())
         rates, train_of = self._np.slot_rates(bs[0].numpy(), uavs[0].numpy(), tpos[0].numpy(), self._assign_seed())
         return torch.from_numpy(rates[None]), torch.from_numpy(train_of[None])

@@ -9,11 +9,12 @@ that matter at ``B = 1``; the torch core (:mod:`marl_irs.sim`, :mod:`marl_irs.ch
 ``tests/test_sim_np.py`` checks this executor against it slot by slot (docs/model.md,
 "Single-environment executor", says why this deviates from "physics written once").
 
-What is computed here (float64 where the torch core uses float64, else the simulator's dtype,
-in the torch core's order of operations, so kinematics are bit-identical):
+What is computed here, for one UAV with the ``fast`` assignment and continuous phases (the
+results agree with the torch core's to float rounding, not bit for bit):
 
-* train motion on the precomputed segments (:func:`marl_irs.geometry.point_on_segments`);
-* UAV kinematics C6/C7 (:func:`marl_irs.geometry.move_uavs`);
+* train motion on the precomputed segments (:func:`marl_irs.geometry.point_on_segments`), in
+  the simulator's dtype;
+* UAV kinematics C6/C7 (:func:`marl_irs.geometry.move_uavs`), in Python floats;
 * the per-element weights of both rate models, exact and far-field
   (:func:`marl_irs.channel.element_weights`, DESIGN.md §2, eq. 1, 4, 5, 9), directly per
   element in float64 and rounded once to the simulator's dtype;
@@ -21,9 +22,10 @@ in the torch core's order of operations, so kinematics are bit-identical):
   field): the class-count solution of :func:`marl_irs.assignment._fast_counts`;
 * rates (eq. 9 additive; coherent with continuous phases), reward, flags and observation.
 
-Everything else is delegated to the torch core on the same numbers: the separation rule of
-several UAVs, ``fast`` instances of several classes, quantised phases; ``exact``, ``equal``
-and ``random`` go to :func:`marl_irs.assignment.solve` with the numpy weights.
+Everything else is the torch core's, called on the same state, so those slots equal the torch
+executor's bit for bit: several UAVs (their kinematics, the separation rule, the channel and
+the several-class ``fast``), ``exact``, ``equal`` and ``random`` assignments, quantised phases,
+and a single UAV whose elements are not one class.
 """
 
 from __future__ import annotations
@@ -142,9 +144,8 @@ class SingleEnvExecutor:
         self.inv = sim._inv.numpy()
         self.others = sim._others.numpy()
         self.numpy_slot = cfg.n_uav == 1 and cfg.assignment == "fast" and cfg.phase_bits is None
-        self.ar_m = np.arange(cfg.n_train)
+        self.ar_m = np.arange(cfg.n_train)  # train ids
         self.ar_n = np.arange(cfg.n_uav * p.n_elements)
-        self.train_ids = np.arange(cfg.n_train)
         self.inv_v = self.dt(sim._inv_v)
         self.dt_s = self.dt(cfg.dt_s)
         self.step_m = cfg.uav.v_max_mps * cfg.dt_s
@@ -209,11 +210,11 @@ class SingleEnvExecutor:
         tiny = np.finfo(wt.dtype).tiny
         if n > 1 and wt.strides[1] == 0:  # identical elements (far field)
             k = fill_class(np.maximum(wt[:, 0], tiny), n)
-            return np.repeat(self.train_ids, k), (k * wt[:, 0]).astype(wt.dtype)
+            return np.repeat(self.ar_m, k), (k * wt[:, 0]).astype(wt.dtype)
         if not bool((wt.max(1) <= wt.min(1) * (1.0 + FAST_CLASS_RTOL)).all()):
             return None
         k = fill_class(np.maximum(wt.sum(1) / wt.dtype.type(n), tiny), n)
-        train_of = np.repeat(self.train_ids, k)
+        train_of = np.repeat(self.ar_m, k)
         return train_of, np.bincount(train_of, weights=wt[train_of, self.ar_n], minlength=m).astype(wt.dtype)
 
     def slot_rates(self, bs: np.ndarray, uav: np.ndarray, tpos: np.ndarray, seed: int | None) -> tuple[np.ndarray, np.ndarray]:

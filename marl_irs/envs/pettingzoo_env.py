@@ -145,9 +145,6 @@ class IRSUAVParallelEnv(ParallelEnv):
         rewards = dict.fromkeys(agents, r)
         terms = dict.fromkeys(agents, term)
         truncs = dict.fromkeys(agents, trunc)
-        if len(agents) != len(self.possible_agents):
-            obs = {a: obs[a] for a in agents}
-            infos = {a: infos[a] for a in agents}
         if term or trunc:
             self.agents = []
         if self.render_mode == "human":
