@@ -771,9 +771,45 @@ def _solve_exact_one(
 def _count_split(h: Tensor, n: int) -> Tensor:
     """Integer counts ``k [..., M]`` with ``sum_m k_m = n`` maximising ``min_m k_m h_m`` for
     ``n`` identical elements with weights ``h [..., M] > 0``: :func:`_fill_class` from empty
-    trains."""
-    cnt = torch.full(h.shape[:-1], float(n), dtype=h.dtype, device=h.device)
-    return _fill_class(torch.zeros_like(h), h, cnt)
+    trains, whose water level is then ``(n - M)^+ / sum_m 1/h_m``."""
+    lead = h.shape[:-1]
+    h2 = h.reshape(-1, h.shape[-1])
+    ht = h2.T.contiguous()  # [M, B]
+    c = torch.full((1, ht.shape[1]), float(n), dtype=h.dtype, device=h.device)
+    lev = (c - ht.shape[0]).clamp_min(0.0) / (1.0 / ht).sum(0, keepdim=True)
+    return _water_counts(torch.zeros_like(ht), ht, c, lev).T.reshape(*lead, h.shape[-1])
+
+
+def _first_extreme(v: Tensor, largest: bool) -> Tensor:
+    """Index ``[1, B]`` of the first minimum (or maximum) over the leading dimension of
+    ``v [M, B]``: ``v.argmin(0, keepdim=True)``, by reductions that run elementwise over the
+    batch (torch's arg-reductions over a short dimension cost ~100x more)."""
+    m = v.shape[0]
+    best = v.amax(0, keepdim=True) if largest else v.amin(0, keepdim=True)
+    rank = torch.arange(m, 0, -1, device=v.device).view(m, 1)  # M .. 1: the first hit ranks highest
+    return (m - ((v == best) * rank).amax(0, keepdim=True)).clamp_max(m - 1)
+
+
+def _water_counts(s: Tensor, h: Tensor, c: Tensor, lev: Tensor) -> Tensor:
+    """Counts ``[M, B]`` of a class of ``c [1, B]`` identical elements with weights ``h [M, B]``
+    onto trains at levels ``s [M, B]``, from a water level ``lev [1, B]`` that no optimum's
+    trains all exceed: ``k_m = ceil((lev - s_m)^+ / h_m)`` (which no optimum undercuts), then
+    the remaining ``<= M`` elements one at a time to the worst train, then any rounding
+    leftover to the worst train (an overshoot from the largest count). Train-major, so that
+    every reduction over the trains is elementwise over the batch."""
+    m = h.shape[0]
+    eps = torch.finfo(h.dtype).eps
+    x = torch.nan_to_num(((lev - s) / h).clamp_min(0.0), nan=0.0, posinf=0.0)
+    k = torch.minimum(torch.ceil(x * (1.0 - 16.0 * eps)), c)
+    for _ in range(m):
+        left = c - k.sum(0, keepdim=True)
+        k.scatter_add_(0, _first_extreme(s + k * h, False), (left > 0).to(k.dtype))
+    # float rounding (or trains without weight) can leave the sum off by a little: the rest to
+    # the worst train, an overshoot from the largest count
+    diff = c - k.sum(0, keepdim=True)
+    k.scatter_add_(0, _first_extreme(s + k * h, False), diff.clamp_min(0.0))
+    k.scatter_add_(0, _first_extreme(k, True), diff.clamp_max(0.0))
+    return k
 
 
 def _bound_finish(bound: Tensor, pos: Tensor, served_min: Tensor, n: int, m: int) -> Tensor:
@@ -828,27 +864,16 @@ def _fill_class(served: Tensor, h: Tensor, cnt: Tensor) -> Tensor:
     ``L`` that ``cnt - M`` elements reach (``L = min_j L_j`` over the trains sorted by
     ``served``, ``L_j`` solving ``sum_{i <= j} (L - served_i) / h_i = cnt - M``) is feasible
     with ``k_m = ceil((L - served_m)^+ / h_m)``, which no optimum undercuts; the remaining
-    ``<= M`` elements then go one at a time to the worst train (optimal for this max-min).
+    ``<= M`` elements then go one at a time to the worst train (optimal for this max-min):
+    :func:`_water_counts`.
     """
     m = h.shape[-1]
-    eps = torch.finfo(h.dtype).eps
     order = served.argsort(-1)
     s_sorted = served.gather(-1, order)
     inv = (1.0 / h).gather(-1, order)
     c = cnt.unsqueeze(-1).to(h.dtype)
     lev = (((c - m).clamp_min(0.0) + (s_sorted * inv).cumsum(-1)) / inv.cumsum(-1)).amin(-1, keepdim=True)
-    x = torch.nan_to_num(((lev - served) / h).clamp_min(0.0), nan=0.0, posinf=0.0)
-    k = torch.minimum(torch.ceil(x * (1.0 - 16.0 * eps)), c)
-    for _ in range(m):
-        left = c - k.sum(-1, keepdim=True)
-        j = (served + k * h).argmin(-1, keepdim=True)
-        k.scatter_add_(-1, j, (left > 0).to(k.dtype))
-    # float rounding (or trains without weight) can leave the sum off by a little: the rest to
-    # the worst train, an overshoot from the largest count
-    diff = c - k.sum(-1, keepdim=True)
-    k.scatter_add_(-1, (served + k * h).argmin(-1, keepdim=True), diff.clamp_min(0.0))
-    k.scatter_add_(-1, k.argmax(-1, keepdim=True), diff.clamp_max(0.0))
-    return k
+    return _water_counts(served.T.contiguous(), h.T.contiguous(), c.T, lev.T).T
 
 
 def _class_swaps(kk: Tensor, h: Tensor, rounds: int) -> Tensor:
@@ -930,17 +955,17 @@ def _blocks_to_trains(kk: Tensor, n: int) -> Tensor:
     to train 0, the next ``kk[g, 1]`` to train 1, ... A cumulative sum of +1 markers at the
     block ends (and a reset to train 0 at each class start), so no per-element loop or gather."""
     b, g, m = kk.shape
-    mdt = torch.int8 if m <= 64 else torch.int32  # markers at one position sum to within +-2(M-1)
-    marks = torch.zeros(b, n + 1, dtype=mdt, device=kk.device)
+    # int64 throughout: torch's cumsum of narrower integers into int64 is ~4x slower
+    marks = torch.zeros(b, n + 1, dtype=torch.int64, device=kk.device)
     if m > 1:
         size = kk.sum(-1)  # [B, G]
         start = size.cumsum(-1) - size
         ends = (start.unsqueeze(-1) + kk[..., :-1].cumsum(-1)).reshape(b, -1)
-        marks.scatter_add_(1, ends, torch.ones_like(ends, dtype=mdt))
+        marks.scatter_add_(1, ends, torch.ones_like(ends))
         if g > 1:
             st = start[:, 1:]
-            marks.scatter_add_(1, st, torch.full_like(st, -(m - 1), dtype=mdt))
-    return marks[:, :n].cumsum(1, dtype=torch.int64)
+            marks.scatter_add_(1, st, torch.full_like(st, -(m - 1)))
+    return marks[:, :n].cumsum(1)
 
 
 def _fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
@@ -1001,6 +1026,64 @@ def _fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     tot = csum.sum(1).amin(-1)
     bound = _bound_finish(torch.minimum(cnt, tot), pos, zmin, n, m)
     return t, zmin, bound, served, one_class
+
+
+def _unblock(x: Tensor, rows: int) -> Tensor:
+    """``[Kb, M, Kc] -> [rows, M]``: the channel's rows-innermost blocks back to rows."""
+    kb, m, kc = x.shape
+    return x.movedim(-1, 1).reshape(kb * kc, m)[:rows]
+
+
+def _fast_factored(f: _ch.WeightFactors) -> tuple[Tensor, Tensor, Tensor]:
+    """``fast`` for instances of one IRS each (one UAV) from the weights' product form
+    ``w = x * head`` (:func:`marl_irs.channel.additive_weight_factors`), without forming
+    ``[K, N, M]``: what :func:`_fast_counts` computes for a one-class instance.
+
+    The class test is :func:`_fast_counts`'s, skipped where the channel's deviation bound
+    certifies it (``max/min <= e^(2 dev)``; the paper's geometry always), else computed on
+    ``fl(x_max * head)`` and ``fl(x_min * head)``, which equal the extremes of the multiplied-out
+    weights since rounding is monotone. The mean weights ``head * sum_n x / N`` give the
+    counts (:func:`_count_split`), realised as the same contiguous blocks
+    (:func:`_blocks_to_trains`). A train's served weight is ``head`` times the sum of ``x``
+    over its block, the difference of two prefix sums: within a row of the array by one small
+    matmul with a triangular matrix, across rows in float64.
+
+    Returns ``train_of [K, N]``, served ``[K, M]`` (the same as the multiplied-out weights' to
+    float rounding) and whether each instance is one class ``[K]``; the others must be solved
+    on the weights themselves (:func:`_solve_fast_unchecked`).
+    """
+    x, head, dev, rows = f
+    kb, nx, ny, m, kc = x.shape
+    n = nx * ny
+    dt, device = x.dtype, x.device
+    f64 = torch.float64
+    certain = 2.0 * dev.amax(-1) <= math.log1p(FAST_CLASS_RTOL) - 1e-4  # rounding of x: ~1e-6
+    if bool(certain.all()):
+        one_class = certain
+    else:
+        xv = x.view(kb, n, m, kc)
+        hmax = _unblock((xv.amax(1) * head.view(kb, m, kc)), rows)
+        hmin = _unblock((xv.amin(1) * head.view(kb, m, kc)), rows)
+        one_class = (hmax <= hmin * (1.0 + FAST_CLASS_RTOL)).all(-1)
+    tri = torch.ones(ny, ny, dtype=dt, device=device).tril_()
+    # inclusive prefix sums along each row of the array: cinc[.., i, j, ..] = sum_{j' <= j} x
+    cinc = torch.matmul(tri, x.view(kb * nx, ny, m * kc)).view(kb, n, m, kc)
+    row_sum = cinc.view(kb, nx, ny, m, kc)[:, :, -1].to(f64)  # [Kb, Nx, M, Kc]
+    row_cum = row_sum.cumsum(1)
+    before = row_cum - row_sum  # sum of the rows before row i
+    h64 = head.view(kb, m, kc).to(f64)
+    hmean = _unblock(row_cum[:, -1] * h64 / n, rows).to(dt).clamp_min(torch.finfo(dt).tiny)
+    k = _count_split(hmean, n)  # [K, M]
+    train_of = _blocks_to_trains(k.long().unsqueeze(1), n)
+    # served_m = head_m (P_m(end_m) - P_m(start_m)), P_m(p) = sum_{n < p} x[n, m]
+    kl = _ch._block(k, kc).contiguous()  # [Kb, M, Kc]
+    end = kl.cumsum(1)
+    pts = torch.stack([end - kl, end], 1)  # [Kb, 2, M, Kc]: each train's block [start, end)
+    last = (pts - 1.0).clamp_min(0.0).long()  # the block's last element before the point
+    pref = before.gather(1, torch.div(last, ny, rounding_mode="floor")) + cinc.gather(1, last).to(f64)
+    pref = torch.where(pts > 0, pref, torch.zeros_like(pref))
+    served = _unblock((pref[:, 1] - pref[:, 0]) * h64, rows).to(dt)
+    return train_of, served, one_class
 
 
 def _fast_batched(wt: Tensor, improve_rounds: int = 0, start: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:

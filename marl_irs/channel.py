@@ -222,8 +222,10 @@ class _Small(NamedTuple):
     n_uav: int
     lc: Tensor  # [K, M] log g at the UAV centre
     dev: Tensor  # [K, M] bound on |log g_n - lc| over the UAV's elements
-    v_b: Tensor  # [K, 3] UAV centre minus BS
-    v_t: Tensor  # [K, M, 3] UAV centre minus train
+    vb_x: Tensor  # [K] UAV centre minus BS, x
+    vb_y: Tensor  # [K] ... y
+    vt_x: Tensor  # [K, M] UAV centre minus train, x
+    vt_y: Tensor  # [K, M] ... y
     s_b: Tensor  # [K] |v_b|^2
     s_t: Tensor  # [K, M] |v_t|^2
     c_b: float  # (q + delta_bu) / 2
@@ -244,14 +246,23 @@ def _small(bs: Tensor, uavs: Tensor, trains: Tensor, p: ChannelParams) -> _Small
     q = p.pattern_exponent
     c_b, c_t = 0.5 * (q + d_bu), 0.5 * (q + d_ut)
     eps = p.min_dist_m
-    v_b = (u - b.unsqueeze(-2)).expand(*batch, n_uav, 3).reshape(-1, 3)  # BS -> UAV centre
-    v_t = (u.unsqueeze(-2) - t.unsqueeze(-3)).expand(*batch, n_uav, n_train, 3).reshape(-1, n_train, 3)
-    s_b = (v_b * v_b).sum(-1)
-    s_t = (v_t * v_t).sum(-1)
+    # coordinate by coordinate: broadcasts over a trailing dimension of 3 cost ~10x more
+    (ux, uy, uz), (bx, by, bz), (tx, ty, tz) = u.unbind(-1), b.unbind(-1), t.unbind(-1)
+
+    def to_bs(a_u: Tensor, a_b: Tensor) -> Tensor:  # BS -> UAV centre, [K]
+        return (a_u - a_b.unsqueeze(-1)).expand(*batch, n_uav).reshape(-1)
+
+    def to_trains(a_u: Tensor, a_t: Tensor) -> Tensor:  # train -> UAV centre, [K, M]
+        return (a_u.unsqueeze(-1) - a_t.unsqueeze(-2)).expand(*batch, n_uav, n_train).reshape(-1, n_train)
+
+    vb_x, vb_y, vb_z = to_bs(ux, bx), to_bs(uy, by), to_bs(uz, bz)
+    vt_x, vt_y, vt_z = to_trains(ux, tx), to_trains(uy, ty), to_trains(uz, tz)
+    s_b = vb_x * vb_x + vb_y * vb_y + vb_z * vb_z
+    s_t = vt_x * vt_x + vt_y * vt_y + vt_z * vt_z
     lc = (
-        _log_dz(v_t[..., 2], q)
+        _log_dz(vt_z, q)
         - c_t * torch.log(s_t.clamp_min(eps * eps))
-        + (_log_dz(v_b[..., 2], q) - c_b * torch.log(s_b.clamp_min(eps * eps)) + p.log_gain_constant()).unsqueeze(-1)
+        + (_log_dz(vb_z, q) - c_b * torch.log(s_b.clamp_min(eps * eps)) + p.log_gain_constant()).unsqueeze(-1)
     )
     # far-field deviation bound from d_c - r <= d_n <= d_c + r (docs/model.md)
     r = p.array_radius_m
@@ -259,7 +270,7 @@ def _small(bs: Tensor, uavs: Tensor, trains: Tensor, p: ChannelParams) -> _Small
 
     def hop_dev(d: Tensor, c: float) -> Tensor:
         lo, mid, hi = (d - r).clamp_min(eps), d.clamp_min(eps), (d + r).clamp_min(eps)
-        return 2.0 * c * torch.maximum(torch.log(mid / lo), torch.log(hi / mid))
+        return (2.0 * c) * torch.log(torch.maximum(mid / lo, hi / mid))
 
     dev = hop_dev(d_t, c_t) + hop_dev(d_b, c_b).unsqueeze(-1)
     if lc.numel():  # one host sync for every data-dependent branch
@@ -268,7 +279,9 @@ def _small(bs: Tensor, uavs: Tensor, trains: Tensor, p: ChannelParams) -> _Small
         ]).detach().tolist()
     else:
         stats = [LOG_FLOOR, 0.0, 0.0, 0.0]
-    return _Small(batch, n_uav, lc, dev, v_b, v_t, s_b, s_t, c_b, c_t, stats[0], stats[1], bool(stats[2]), bool(stats[3]))
+    return _Small(
+        batch, n_uav, lc, dev, vb_x, vb_y, vt_x, vt_y, s_b, s_t, c_b, c_t, stats[0], stats[1], bool(stats[2]), bool(stats[3])
+    )
 
 
 @functools.lru_cache(maxsize=64)
@@ -347,10 +360,10 @@ def _exact_exponent(
     px, py = _offset_polys(p.nx, p.ny, p.dx_m, p.dy_m, wd, device)  # [Nx, 3], [Ny, 2]
     inv_t = 1.0 / sm.s_t.clamp_min(eps2)  # [K, M]
     inv_b = 1.0 / sm.s_b.clamp_min(eps2)  # [K]
-    cx = torch.stack([sm.s_t * inv_t, 2.0 * sm.v_t[..., 0] * inv_t, inv_t], 1)  # [K, 3, M]
-    cy = torch.stack([2.0 * sm.v_t[..., 1] * inv_t, inv_t], 1)  # [K, 2, M]
-    cbx = torch.stack([sm.s_b * inv_b, 2.0 * sm.v_b[:, 0] * inv_b, inv_b], 1)  # [K, 3]
-    cby = torch.stack([2.0 * sm.v_b[:, 1] * inv_b, inv_b], 1)  # [K, 2]
+    cx = torch.stack([sm.s_t * inv_t, 2.0 * sm.vt_x * inv_t, inv_t], 1)  # [K, 3, M]
+    cy = torch.stack([2.0 * sm.vt_y * inv_t, inv_t], 1)  # [K, 2, M]
+    cbx = torch.stack([sm.s_b * inv_b, 2.0 * sm.vb_x * inv_b, inv_b], 1)  # [K, 3]
+    cby = torch.stack([2.0 * sm.vb_y * inv_b, inv_b], 1)  # [K, 2]
     head = scale * (sm.lc + shift)  # [K, M]
     if exponentiate:
         head = torch.exp(head) if centre is None else centre
@@ -547,11 +560,9 @@ def element_weights(
             e, _, layout = _exact_exponent(sm, p, 1.0, 0.0, dtype, inplace)
             return _to_logical(torch.nn.functional.softplus(e.clamp(LOG_FLOOR, LOG_CEIL)) * to_rate, layout, sm, n_el)
         scale, shift = 1.0, math.log(to_rate)  # y = (B / ln 2) g
-        # log(1 + g_c x) = x log(1 + g_c) (1 + O(g_c |x - 1| / 2)) for x = g / g_c = e^(+-dev):
-        # when that error is below the dtype's precision, R_n = x_n R_centre (one multiply)
-        g_max = math.exp(min(log_g_max, 0.0))
-        if split and 0.5 * g_max * math.expm1(sm.dev_max) <= torch.finfo(dtype).eps / 4.0:
-            terms, centre = 1, torch.nn.functional.softplus(sm.lc) * to_rate
+        centre = _linear_centre(sm, p, dtype)
+        if centre is not None:
+            terms = 1
     else:
         terms, scale, shift = 1, 0.5, 0.0  # a = sqrt(g)
         split = split and log_g_max <= LOG_CEIL
@@ -579,6 +590,64 @@ def element_weights(
     elif terms > 2:
         y = y * _log1p_poly(y, c, terms)
     return _to_logical(y, layout, sm, n_el)
+
+
+def _linear_centre(sm: _Small, p: ChannelParams, dtype: torch.dtype) -> Tensor | None:
+    """The exact centre rates ``R_c [K, M]`` (bit/s) when the additive weights are
+    ``R_n = (g_n / g_c) R_c`` to ``dtype``'s precision across every array, else ``None``.
+
+    ``log(1 + g_c x) = x log(1 + g_c) (1 + O(g_c |x - 1| / 2))`` for ``x = g_n / g_c =
+    e^(+-dev)``: linear when that error is below the precision (the paper's values in float32),
+    with both factors finite (``dev <= MAX_SPLIT_DEV``) and ``log(1 + g)`` within reach of its
+    series (:func:`_series_terms`).
+    """
+    if _series_terms(sm.log_g_max, dtype) is None or sm.dev_max > MAX_SPLIT_DEV:
+        return None
+    g_max = math.exp(min(sm.log_g_max, 0.0))
+    if 0.5 * g_max * math.expm1(sm.dev_max) > torch.finfo(dtype).eps / 4.0:
+        return None
+    return torch.nn.functional.softplus(sm.lc) * (p.bandwidth_hz / math.log(2.0))
+
+
+class WeightFactors(NamedTuple):
+    """Additive weights in product form, ``w[k, n, m] = x[k, n, m] * head[k, m]``, in the exact
+    channel's internal rows-innermost layout (:func:`additive_weight_factors`).
+
+    ``x`` lives in this thread's scratch buffer: the next channel call on the thread may
+    overwrite it, so consume it first.
+    """
+
+    x: Tensor  # [Kb, Nx, Ny, M, Kc]: g_n / g_centre of element (i, j) of row k = kb * Kc + kc
+    head: Tensor  # [Kb, 1, 1, M, Kc]: the exact centre rate R_c (bit/s)
+    dev: Tensor  # [K, M] float64: bound on |log x| over each row's elements
+    rows: int  # K = batch * U (the last block padded by repeating row K - 1)
+
+
+def additive_weight_factors(
+    bs: Tensor, uavs: Tensor, trains: Tensor, params: ChannelParams | None = None
+) -> WeightFactors | None:
+    """The additive :func:`element_weights` as the product ``x * head`` before it is multiplied
+    out and transposed to ``[..., U*N, M]``, for consumers that reduce over the elements
+    themselves (the simulator's one-UAV ``fast`` slot, :func:`marl_irs.sim.slot_rates`):
+    ``fl(x * head)`` is exactly what :func:`element_weights` returns, element by element.
+
+    ``None`` where that form is not what :func:`element_weights` computes: the far-field
+    channel, gradients, fewer than :data:`BATCH_INNER_MIN_ROWS` rows, or SNRs at which
+    ``log(1 + g)`` is not linear across the array (:func:`_linear_centre`).
+    """
+    p = _resolve(params)
+    if p.far_field or _needs_grad(bs, uavs, trains):
+        return None
+    sm = _small(bs, uavs, trains, p)
+    if sm.lc.shape[0] < BATCH_INNER_MIN_ROWS:
+        return None
+    dtype = uavs.dtype
+    centre = _linear_centre(sm, p, dtype)
+    if centre is None:
+        return None
+    shift = math.log(p.bandwidth_hz / math.log(2.0))
+    x, head, _ = _exact_exponent(sm, p, 1.0, shift, dtype, True, exponentiate=True, centre=centre)
+    return WeightFactors(x, head, sm.dev, sm.lc.shape[0])
 
 
 def _log1p_poly(y: Tensor, c: float, terms: int) -> Tensor:

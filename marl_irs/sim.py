@@ -53,8 +53,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from marl_irs.assignment import _solve_fast_unchecked, solve
-from marl_irs.channel import coherent_rate, element_weights, train_rates
+from marl_irs.assignment import _fast_factored, _solve_fast_unchecked, solve
+from marl_irs.channel import additive_weight_factors, coherent_rate, element_weights, train_rates
 from marl_irs.config import EnvConfig
 from marl_irs.geometry import (
     TrackSegments,
@@ -143,6 +143,10 @@ def slot_rates(
         seed: seed of the ``random`` assignment.
     """
     method = method or cfg.assignment
+    if method == "fast" and cfg.rate_model == "additive" and cfg.phase_bits is None:
+        out = _fast_one_uav(cfg, bs, uavs, trains)
+        if out is not None:
+            return out
     w = channel_weights(cfg, bs, uavs, trains)
     train_of, served = assign(
         w, method, rel_gap=cfg.assignment_rel_gap, seed=seed, time_limit_s=cfg.assignment_time_limit_s, return_served=True
@@ -154,6 +158,33 @@ def slot_rates(
     else:
         rates = served
     return rates, train_of
+
+
+def _fast_one_uav(cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor) -> tuple[Tensor, Tensor] | None:
+    """:func:`slot_rates` of one UAV per environment with the ``fast`` assignment and the
+    additive model, from the weights' product form (the batched training default): the
+    channel's per-element factor is reduced where it is computed
+    (:func:`marl_irs.channel.additive_weight_factors`, :func:`marl_irs.assignment._fast_factored`),
+    so the ``[B, N, M]`` weights are never written out and read back. The same rates and
+    assignment as ``solve(channel_weights(...), "fast")`` to float rounding (tests/test_sim.py);
+    instances that are not one class (a UAV very close to a train) are solved on their
+    weights. ``None`` where this does not apply (several UAVs, broadcast batches, the far-field
+    channel, small batches, gradients): :func:`slot_rates` then takes the general path.
+    """
+    if uavs.dim() != 3 or uavs.shape[1] != 1 or bs.dim() != 2 or trains.dim() != 3:
+        return None
+    if not (bs.shape[0] == uavs.shape[0] == trains.shape[0]):
+        return None
+    f = additive_weight_factors(bs, uavs, trains, cfg.channel)
+    if f is None:
+        return None
+    train_of, served, one_class = _fast_factored(f)  # done with f.x before any channel call
+    if not bool(one_class.all()):
+        rows = torch.nonzero(~one_class).squeeze(1)
+        a = _solve_fast_unchecked(channel_weights(cfg, bs[rows], uavs[rows], trains[rows]))
+        train_of[rows] = a.train_of
+        served[rows] = a.served
+    return served, train_of
 
 
 @functools.lru_cache(maxsize=64)
