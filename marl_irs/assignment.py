@@ -1034,7 +1034,7 @@ def _unblock(x: Tensor, rows: int) -> Tensor:
     return x.movedim(-1, 1).reshape(kb * kc, m)[:rows]
 
 
-def _fast_factored(f: _ch.WeightFactors) -> tuple[Tensor, Tensor, Tensor]:
+def _fast_factored(f: _ch.WeightFactors) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """``fast`` for instances of one IRS each (one UAV) from the weights' product form
     ``w = x * head`` (:func:`marl_irs.channel.additive_weight_factors`), without forming
     ``[K, N, M]``: what :func:`_fast_counts` computes for a one-class instance.
@@ -1049,7 +1049,8 @@ def _fast_factored(f: _ch.WeightFactors) -> tuple[Tensor, Tensor, Tensor]:
     matmul with a triangular matrix, across rows in float64.
 
     Returns ``train_of [K, N]``, served ``[K, M]`` (the same as the multiplied-out weights' to
-    float rounding) and whether each instance is one class ``[K]``; the others must be solved
+    float rounding), the counts per train ``[K, M]`` (float, integral) and whether each
+    instance is one class ``[K]``; the others must be solved
     on the weights themselves (:func:`_solve_fast_unchecked`).
     """
     x, head, dev, rows = f
@@ -1083,7 +1084,7 @@ def _fast_factored(f: _ch.WeightFactors) -> tuple[Tensor, Tensor, Tensor]:
     pref = before.gather(1, torch.div(last, ny, rounding_mode="floor")) + cinc.gather(1, last).to(f64)
     pref = torch.where(pts > 0, pref, torch.zeros_like(pref))
     served = _unblock((pref[:, 1] - pref[:, 0]) * h64, rows).to(dt)
-    return train_of, served, one_class
+    return train_of, served, k, one_class
 
 
 def _fast_batched(wt: Tensor, improve_rounds: int = 0, start: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:

@@ -133,6 +133,9 @@ def track_segments(vertices: Tensor, cum_len: Tensor) -> TrackSegments:
 def point_on_segments(seg: TrackSegments, s_m: Tensor) -> tuple[Tensor, Tensor]:
     """Position and unit tangent at arc length ``s_m`` (``[...]``) on precomputed segments;
     outside ``[0, length]`` the end segments are extended."""
+    if seg.start.shape[-2] == 1:  # straight tracks (the paper's): the one segment, no search
+        tangent = seg.tangent[..., 0, :].clone()  # never a view of the segments
+        return seg.start[..., 0, :] + tangent * (s_m - seg.s0[..., 0]).unsqueeze(-1), tangent
     k = torch.searchsorted(seg.cum_len, s_m.unsqueeze(-1).contiguous(), right=True).squeeze(-1) - 1
     k = torch.minimum(torch.maximum(k, seg.first), seg.last)
     k3 = k[..., None, None].expand(*k.shape, 1, 3)

@@ -142,6 +142,15 @@ def slot_rates(
         method: assignment method (default ``cfg.assignment``).
         seed: seed of the ``random`` assignment.
     """
+    rates, train_of, _ = _slot(cfg, bs, uavs, trains, method, seed)
+    return rates, train_of
+
+
+def _slot(
+    cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor, method: str | None, seed: int | None
+) -> tuple[Tensor, Tensor, Tensor | None]:
+    """:func:`slot_rates`, with each UAV's elements per train ``[B, U, M]`` (long) where the
+    assignment hands them over (the one-UAV ``fast`` slot), else ``None``."""
     method = method or cfg.assignment
     if method == "fast" and cfg.rate_model == "additive" and cfg.phase_bits is None:
         out = _fast_one_uav(cfg, bs, uavs, trains)
@@ -157,10 +166,10 @@ def slot_rates(
         rates = coherent_rate(served, cfg.channel)
     else:
         rates = served
-    return rates, train_of
+    return rates, train_of, None
 
 
-def _fast_one_uav(cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor) -> tuple[Tensor, Tensor] | None:
+def _fast_one_uav(cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor) -> tuple[Tensor, Tensor, Tensor] | None:
     """:func:`slot_rates` of one UAV per environment with the ``fast`` assignment and the
     additive model, from the weights' product form (the batched training default): the
     channel's per-element factor is reduced where it is computed
@@ -170,6 +179,7 @@ def _fast_one_uav(cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor) -> t
     instances that are not one class (a UAV very close to a train) are solved on their
     weights. ``None`` where this does not apply (several UAVs, broadcast batches, the far-field
     channel, small batches, gradients): :func:`slot_rates` then takes the general path.
+    Returns the rates ``[B, M]``, ``train_of [B, N]`` and the elements per train ``[B, 1, M]``.
     """
     if uavs.dim() != 3 or uavs.shape[1] != 1 or bs.dim() != 2 or trains.dim() != 3:
         return None
@@ -178,13 +188,15 @@ def _fast_one_uav(cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor) -> t
     f = additive_weight_factors(bs, uavs, trains, cfg.channel)
     if f is None:
         return None
-    train_of, served, one_class = _fast_factored(f)  # done with f.x before any channel call
+    train_of, served, counts, one_class = _fast_factored(f)  # done with f.x before any channel call
+    counts = counts.long().unsqueeze(1)
     if not bool(one_class.all()):
         rows = torch.nonzero(~one_class).squeeze(1)
         a = _solve_fast_unchecked(channel_weights(cfg, bs[rows], uavs[rows], trains[rows]))
         train_of[rows] = a.train_of
         served[rows] = a.served
-    return served, train_of
+        counts[rows] = torch.zeros_like(counts[rows]).scatter_add_(-1, a.train_of.unsqueeze(1), torch.ones_like(a.train_of.unsqueeze(1)))
+    return served, train_of, counts
 
 
 @functools.lru_cache(maxsize=64)
@@ -399,6 +411,7 @@ class Simulator:
         cached = self._np is not None and scenario is None and self._paper is not None and self.cfg.assignment != "random"
         if cached and self._paper_start is not None:
             sc, seg, pos0, tan0, rates0, train_of0 = self._paper_start
+            counts0 = None  # the numpy executor: counted from train_of
         else:
             sc = scenario if scenario is not None else self.sample_scenarios(n)
             if sc.batch_size != n:
@@ -408,7 +421,7 @@ class Simulator:
             sc = scenario_to(sc, self.dtype, self.device)
             seg = track_segments(*_gather_tracks(sc.trains))
             pos0, tan0 = point_on_segments(seg, sc.trains.s_m)
-            rates0, train_of0 = self._slot_rates(sc.bs_m, sc.uav_start_m, pos0)
+            rates0, train_of0, counts0 = self._slot_rates(sc.bs_m, sc.uav_start_m, pos0)
             if cached:  # never written in place: B = 1 resets replace these tensors
                 self._paper_start = (sc, seg, pos0, tan0, rates0, train_of0)
         if full:
@@ -421,6 +434,7 @@ class Simulator:
             self.rates = rates0
             self.min_rate = rates0.amin(-1)
             self.train_of = train_of0
+            self._counts = counts0
             self.scale = torch.full((self.batch_size,), self.reward_scale_bps, dtype=self.dtype, device=self.device)
             self.done = torch.zeros(self.batch_size, dtype=torch.bool, device=self.device)
             self.episode = getattr(self, "episode", torch.full((self.batch_size,), -1, dtype=torch.long, device=self.device)) + 1
@@ -447,6 +461,10 @@ class Simulator:
             self.rates[idx] = rates0
             self.min_rate[idx] = rates0.amin(-1)
             self.train_of[idx] = train_of0
+            if self._counts is not None and counts0 is not None:
+                self._counts[idx] = counts0
+            else:
+                self._counts = None
             self.done[idx] = False
             self.episode[idx] += 1
             if self.record_paths:
@@ -454,12 +472,13 @@ class Simulator:
                 self.path[idx, 0] = sc.uav_start_m
         return self.observation()
 
-    def _slot_rates(self, bs: Tensor, uavs: Tensor, tpos: Tensor) -> tuple[Tensor, Tensor]:
-        """:func:`slot_rates` of this config (by the numpy executor for one environment)."""
+    def _slot_rates(self, bs: Tensor, uavs: Tensor, tpos: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
+        """:func:`slot_rates` of this config (by the numpy executor for one environment), with
+        the elements per train where the assignment gives them (:func:`_slot`)."""
         if self._np is None:
-            return slot_rates(self.cfg, bs, uavs, tpos, seed=self._assign_seed())
+            return _slot(self.cfg, bs, uavs, tpos, None, self._assign_seed())
         rates, train_of = self._np.slot_rates(bs[0].numpy(), uavs[0].numpy(), tpos[0].numpy(), self._assign_seed())
-        return torch.from_numpy(rates[None]), torch.from_numpy(train_of[None])
+        return torch.from_numpy(rates[None]), torch.from_numpy(train_of[None]), None
 
     def _assign_seed(self) -> int | None:
         if self.cfg.assignment != "random":
@@ -512,7 +531,7 @@ class Simulator:
             n_viol = torch.zeros(b, dtype=torch.long, device=self.device)
         self.uav = new
         # 3-5. channel, assignment, rates
-        rates, train_of = slot_rates(cfg, self.bs, new, tpos, seed=self._assign_seed())
+        rates, train_of, self._counts = _slot(cfg, self.bs, new, tpos, None, self._assign_seed())
         min_rate = rates.amin(-1)
         # 6. reward and flags
         if cfg.reward == "minrate":
@@ -603,6 +622,8 @@ class Simulator:
 
     def elements_per_train(self) -> Tensor:
         """``[B, U, M]`` long: how many of each UAV's elements serve each train now."""
+        if self._np is None and self._counts is not None:  # the assignment's own counts
+            return self._counts.clone()
         b, u, m = self.batch_size, self.n_uav, self.n_train
         to = self.train_of.reshape(b, u, -1)
         return torch.zeros(b, u, m, dtype=torch.long, device=self.device).scatter_add_(-1, to, torch.ones_like(to))

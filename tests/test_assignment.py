@@ -316,6 +316,16 @@ def test_fill_class_is_optimal_for_identical_elements():
             assert got == pytest.approx(_best_counts(served, h, c), rel=1e-5), (served, h, c, k)
 
 
+def test_first_extreme_is_first_argmin_and_argmax():
+    """The train-major arg-extremes equal torch's argmin/argmax (first index) with many ties."""
+    g = torch.Generator().manual_seed(0)
+    for m in (1, 2, 4, 7):
+        v = torch.randint(0, 3, (m, 500), generator=g).double()
+        for largest in (False, True):
+            ref = (v.argmax(0) if largest else v.argmin(0)).view(1, -1)
+            assert torch.equal(A._first_extreme(v, largest), ref)
+
+
 def test_blocks_to_trains_realises_counts():
     kk = torch.tensor([[[2, 0, 1], [1, 3, 0]], [[0, 0, 3], [4, 0, 0]]])  # [B=2, G=2, M=3]
     t = A._blocks_to_trains(kk, 7)

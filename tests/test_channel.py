@@ -17,6 +17,7 @@ from marl_irs.channel import (
     LOG_CEIL,
     SPEED_OF_LIGHT_MPS,
     ChannelParams,
+    additive_weight_factors,
     element_phases,
     element_weights,
     far_field_log_error_bound,
@@ -165,6 +166,27 @@ def test_batched_equals_unbatched_and_broadcasts():
     torch.testing.assert_close(shared[5], element_weights(t(bs[0]), t(uav[5]), t(tr[5])), rtol=1e-12, atol=0)
     nested = element_weights(t(bs).view(8, 10, 3), t(uav).view(8, 10, 2, 3), t(tr).view(8, 10, 3, 3))
     torch.testing.assert_close(nested.reshape(80, 200, 3), batched, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("u", [1, 2])
+def test_additive_weight_factors_multiply_out_to_the_weights(u):
+    """x * head, rounded once and put in [..., U*N, M] order, is element_weights bit for bit;
+    None where the product form is not what element_weights computes."""
+    rng = np.random.default_rng(11)
+    bs, uav, tr = random_geometries(rng, 90, u, 3)
+    t = lambda x: as_t(x, torch.float32)  # noqa: E731
+    p = ChannelParams(nx=4, ny=5)
+    f = additive_weight_factors(t(bs), t(uav), t(tr), p)
+    assert f is not None and f.rows == 90 * u
+    kb, nx, ny, m, kc = f.x.shape
+    w = (f.x * f.head).movedim(-1, 1).reshape(kb * kc, nx * ny, m)[: f.rows].reshape(90, u * nx * ny, m)
+    assert torch.equal(w, element_weights(t(bs), t(uav), t(tr), p))
+    assert additive_weight_factors(t(bs[:10]), t(uav[:10]), t(tr[:10]), p) is None  # < 64 rows
+    assert additive_weight_factors(t(bs), t(uav), t(tr), ChannelParams(far_field=True)) is None
+    loud = ChannelParams(nx=4, ny=5, tx_power_dbm=80.0)  # large SNRs: log(1 + g) not linear
+    assert additive_weight_factors(t(bs), t(uav), t(tr), loud) is None
+    grad = t(uav).requires_grad_()
+    assert additive_weight_factors(t(bs), grad, t(tr), p) is None
 
 
 def test_element_numbering_uav_by_uav_and_row_major():

@@ -13,7 +13,7 @@ from marl_irs.channel import ChannelParams, element_weights, rates_from_weights,
 from marl_irs.config import EnvConfig, UAVConfig
 from marl_irs.geometry import TrainState
 from marl_irs.scenario import make_scenarios
-from marl_irs.sim import Simulator, reward_scale
+from marl_irs.sim import Simulator, _fast_one_uav, reward_scale
 
 SMALL = ChannelParams(nx=3, ny=3)
 
@@ -93,6 +93,67 @@ def test_rollout_recomputed_from_channel_and_assignment(n_uav, model, bits):
         torch.testing.assert_close(out.reward, ref_reward, rtol=1e-5, atol=1e-7)
         assert not out.terminated.any()
         assert bool(out.truncated.all()) == (k == cfg.horizon)
+
+
+def _near_states(sim: Simulator, g: torch.Generator, n_near: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The simulator's state with the first ``n_near`` UAVs moved to within ~1 m of a train
+    (the near field: elements far from one class) and one straight above a train."""
+    bs, uav, tpos = sim.bs.clone(), sim.uav.clone(), sim._tpos.clone()
+    for i in range(n_near):
+        j = i % tpos.shape[1]
+        off = torch.randn(3, generator=g, dtype=uav.dtype) * 0.5
+        uav[i, 0] = tpos[i, j] + off.abs() + torch.tensor([0.0, 0.0, 0.3], dtype=uav.dtype)
+    if n_near:
+        uav[n_near, 0] = tpos[n_near, 0] + torch.tensor([0.0, 0.0, 50.0], dtype=uav.dtype)
+    return bs, uav, tpos
+
+
+@pytest.mark.parametrize(
+    "layout,n_train,nxy,dtype,n_near,power_dbm",
+    [("paper", 4, 10, torch.float32, 0, 10.0), ("random", 4, 10, torch.float32, 7, -60.0),
+     ("random", 6, 3, torch.float32, 3, -60.0), ("random", 1, 4, torch.float32, 0, 10.0),
+     ("random", 4, 10, torch.float32, 3, 10.0), ("random", 3, 10, torch.float64, 5, -60.0)],
+)
+def test_fused_one_uav_slot_equals_channel_then_solver(layout, n_train, nxy, dtype, n_near, power_dbm):
+    """The one-UAV fast slot from the weights' product form (B >= 64) gives solve(w, "fast")'s
+    assignment and served weights, also with UAVs in the near field: rows whose class test is
+    computed, and rows that are not one class and fall back to the weights (at low power, where
+    log(1 + g) stays linear across the array; at the paper's power a UAV ~1 m from a train is
+    not linear and the whole batch takes the general path)."""
+    cfg = EnvConfig(layout=layout, n_train=n_train, channel=ChannelParams(nx=nxy, ny=nxy, tx_power_dbm=power_dbm))
+    b = 150
+    sim = Simulator(cfg, b, seed=4, dtype=dtype)
+    g = torch.Generator().manual_seed(2)
+    checked = 0
+    for k in range(6):
+        sim.step(2.0 * torch.rand(b, 1, 3, generator=g, dtype=dtype) - 1.0)
+        bs, uav, tpos = _near_states(sim, g, n_near if k % 2 else 0)
+        fused = _fast_one_uav(cfg, bs, uav, tpos)
+        w = element_weights(bs, uav, tpos, cfg.channel)
+        ref = solve(w, "fast")
+        if fused is None:  # log(1 + g) not linear across some array (float64: at 1e-16)
+            assert dtype == torch.float64 or (power_dbm > 0 and k % 2 and n_near)
+            continue
+        served, train_of, counts = fused
+        ref_counts = torch.zeros(b, 1, n_train, dtype=torch.long).scatter_add_(-1, ref.train_of.unsqueeze(1), torch.ones_like(ref.train_of.unsqueeze(1)))
+        assert torch.equal(counts, ref_counts)
+        torch.testing.assert_close(train_of, ref.train_of, rtol=0, atol=0)
+        torch.testing.assert_close(served, ref.served, rtol=1e-5, atol=0)
+        rates, t2, c2 = sim._slot_rates(bs, uav, tpos)  # what the simulator uses
+        assert torch.equal(c2, counts)
+        torch.testing.assert_close(rates, served, rtol=0, atol=0)
+        torch.testing.assert_close(t2, train_of, rtol=0, atol=0)
+        checked += 1
+    assert checked or dtype == torch.float64
+    # the counts the simulator keeps from the assignment, after steps and a partial reset
+    for reset in (False, True):
+        if reset:
+            sim.reset(mask=torch.arange(b) % 3 == 0)
+        to = sim.train_of.unsqueeze(1)
+        want = torch.zeros(b, 1, n_train, dtype=torch.long).scatter_add_(-1, to, torch.ones_like(to))
+        assert torch.equal(sim.elements_per_train(), want)
+    # several UAVs, or too few rows: the general path
+    assert _fast_one_uav(cfg, sim.bs[:10], sim.uav[:10], sim._tpos[:10]) is None
 
 
 def test_actions_clipped_speed_and_band():
