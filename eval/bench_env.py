@@ -33,7 +33,7 @@ warnings.filterwarnings("ignore")
 
 from marl_irs.assignment import AssignmentTimeLimitWarning  # noqa: E402
 from marl_irs.envs import IRSUAVBatchedEnv, IRSUAVParallelEnv, build_config  # noqa: E402
-from marl_irs.sim import Simulator, assign, channel_weights  # noqa: E402
+from marl_irs.sim import Simulator, assign, channel_weights, slot_rates  # noqa: E402
 
 warnings.simplefilter("ignore", AssignmentTimeLimitWarning)
 
@@ -116,8 +116,11 @@ def bench_parallel(n_uav: int, method: str, wrapped: bool, min_s: float, max_ste
 
 
 def breakdown(b: int, n_uav: int, method: str, far_field: bool, min_s: float) -> dict:
-    """ms per step of Simulator.step (the torch core) and, at the same state, of its channel and
-    assignment calls."""
+    """ms per step of Simulator.step (the torch core) and, at the same state, of its slot
+    (``slot_rates``: channel, assignment and rates as the step runs them, the one-UAV ``fast``
+    slot from the weights' product form where it applies) and of the general path's separate
+    channel and assignment calls (the weights multiplied out to ``[B, N, M]``); rest = step -
+    slot (train motion, kinematics, reward, observation)."""
     sim = Simulator(build_config(n_uav=n_uav, assignment=method, channel={"far_field": far_field}), b, seed=0, executor="torch")
     a = torch.rand(b, n_uav, 3, generator=torch.Generator().manual_seed(0)) * 2 - 1
 
@@ -131,8 +134,9 @@ def breakdown(b: int, n_uav: int, method: str, far_field: bool, min_s: float) ->
     ch, _, _ = _timed(lambda: channel_weights(sim.cfg, sim.bs, sim.uav, tpos), min_s, 10**6)
     w = channel_weights(sim.cfg, sim.bs, sim.uav, tpos)
     asg, _, _ = _timed(lambda: assign(w, method, rel_gap=sim.cfg.assignment_rel_gap), min_s, 10**6)
+    slot, _, _ = _timed(lambda: slot_rates(sim.cfg, sim.bs, sim.uav, tpos), min_s, 10**6)
     return {"B": b, "U": n_uav, "assignment": method, "far_field": far_field, "step_ms": total * 1e3,
-            "channel_ms": ch * 1e3, "assignment_ms": asg * 1e3, "rest_ms": (total - ch - asg) * 1e3}
+            "slot_ms": slot * 1e3, "channel_ms": ch * 1e3, "assignment_ms": asg * 1e3, "rest_ms": (total - slot) * 1e3}
 
 
 def controllers_table() -> None:
@@ -223,11 +227,12 @@ def main() -> None:
         ch = "far_field" if r["far_field"] else "exact"
         print(f"| {r['front_end']} | {r['B']} | {r['U']} | {r['assignment']} | {ch} | {r['executor']} | {r['ms_per_step']:.3f} "
               f"| {r['env_steps_per_s']:,.0f} | {r['best_env_steps_per_s']:,.0f} |")
-    print("\n| Simulator.step, U=1, fast | B | channel | step ms | channel ms | assignment ms | rest ms |")
-    print("|---|---:|---|---:|---:|---:|---:|")
+    print("\n| Simulator.step, U=1, fast | B | channel | step ms | slot ms | rest ms | multiplied out: channel ms | + assignment ms |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|")
     for p in parts:
         ch = "far_field" if p["far_field"] else "exact"
-        print(f"| | {p['B']} | {ch} | {p['step_ms']:.2f} | {p['channel_ms']:.2f} | {p['assignment_ms']:.2f} | {p['rest_ms']:.2f} |")
+        print(f"| | {p['B']} | {ch} | {p['step_ms']:.2f} | {p['slot_ms']:.2f} | {p['rest_ms']:.2f} | {p['channel_ms']:.2f} "
+              f"| {p['assignment_ms']:.2f} |")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"meta": meta, "rows": rows, "breakdown": parts}, f, indent=1)
