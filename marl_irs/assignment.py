@@ -792,8 +792,8 @@ def _first_extreme(v: Tensor, largest: bool) -> Tensor:
 
 def _water_counts(s: Tensor, h: Tensor, c: Tensor, lev: Tensor) -> Tensor:
     """Counts ``[M, B]`` of a class of ``c [1, B]`` identical elements with weights ``h [M, B]``
-    onto trains at levels ``s [M, B]``, from a water level ``lev [1, B]`` that no optimum's
-    trains all exceed: ``k_m = ceil((lev - s_m)^+ / h_m)`` (which no optimum undercuts), then
+    onto trains at levels ``s [M, B]``, from the water level ``lev [1, B]`` of
+    :func:`_fill_class`: ``k_m = ceil((lev - s_m)^+ / h_m)`` (which no optimum undercuts), then
     the remaining ``<= M`` elements one at a time to the worst train, then any rounding
     leftover to the worst train (an overshoot from the largest count). Train-major, so that
     every reduction over the trains is elementwise over the batch."""
