@@ -1057,7 +1057,7 @@ def _fast_factored(f: _ch.WeightFactors) -> tuple[Tensor, Tensor, Tensor, Tensor
     kb, nx, ny, m, kc = x.shape
     n = nx * ny
     dt, device = x.dtype, x.device
-    f64 = torch.float64
+    f64 = torch.float32 if device.type == "mps" else torch.float64  # as the channel's small part
     certain = 2.0 * dev.amax(-1) <= math.log1p(FAST_CLASS_RTOL) - 1e-4  # rounding of x: ~1e-6
     if bool(certain.all()):
         one_class = certain

@@ -112,7 +112,8 @@ def _near_states(sim: Simulator, g: torch.Generator, n_near: int) -> tuple[torch
     "layout,n_train,nxy,dtype,n_near,power_dbm",
     [("paper", 4, 10, torch.float32, 0, 10.0), ("random", 4, 10, torch.float32, 7, -60.0),
      ("random", 6, 3, torch.float32, 3, -60.0), ("random", 1, 4, torch.float32, 0, 10.0),
-     ("random", 4, 10, torch.float32, 3, 10.0), ("random", 3, 10, torch.float64, 5, -60.0)],
+     ("random", 4, 10, torch.float32, 3, 10.0), ("random", 3, 10, torch.float64, 5, -60.0),
+     ("random", 3, (1, 7), torch.float32, 3, -60.0), ("random", 2, (5, 1), torch.float32, 0, 10.0)],
 )
 def test_fused_one_uav_slot_equals_channel_then_solver(layout, n_train, nxy, dtype, n_near, power_dbm):
     """The one-UAV fast slot from the weights' product form (B >= 64) gives solve(w, "fast")'s
@@ -120,7 +121,8 @@ def test_fused_one_uav_slot_equals_channel_then_solver(layout, n_train, nxy, dty
     computed, and rows that are not one class and fall back to the weights (at low power, where
     log(1 + g) stays linear across the array; at the paper's power a UAV ~1 m from a train is
     not linear and the whole batch takes the general path)."""
-    cfg = EnvConfig(layout=layout, n_train=n_train, channel=ChannelParams(nx=nxy, ny=nxy, tx_power_dbm=power_dbm))
+    nx, ny = nxy if isinstance(nxy, tuple) else (nxy, nxy)
+    cfg = EnvConfig(layout=layout, n_train=n_train, channel=ChannelParams(nx=nx, ny=ny, tx_power_dbm=power_dbm))
     b = 150
     sim = Simulator(cfg, b, seed=4, dtype=dtype)
     g = torch.Generator().manual_seed(2)
