@@ -968,6 +968,12 @@ def _blocks_to_trains(kk: Tensor, n: int) -> Tensor:
     return marks[:, :n].cumsum(1)
 
 
+def _one_class(hmax: Tensor, hmin: Tensor) -> Tensor:
+    """``[B]``: every train's weights over an instance's elements (maxima and minima ``[B, M]``)
+    lie within ``FAST_CLASS_RTOL`` of each other, so its elements are one class."""
+    return (hmax <= hmin * (1.0 + FAST_CLASS_RTOL)).all(-1)
+
+
 def _fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """The class-count solution for ``w = [B, N, M]``, with no loop over elements.
 
@@ -990,7 +996,7 @@ def _fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     dt, dev = w.dtype, w.device
     tiny = torch.finfo(dt).tiny
     hmax, hmin = _extremes_over_elements(w)
-    one_class = (hmax <= hmin * (1.0 + FAST_CLASS_RTOL)).all(-1)  # every element alike: one IRS
+    one_class = _one_class(hmax, hmin)  # every element alike: one IRS
     g = 1
     if not bool(one_class.all()):
         rs = (w.reshape(b * n, m) @ torch.ones(m, 1, dtype=dt, device=dev)).view(b, n)  # sum_m w
@@ -1065,7 +1071,7 @@ def _fast_factored(f: _ch.WeightFactors) -> tuple[Tensor, Tensor, Tensor, Tensor
         xv = x.view(kb, n, m, kc)
         hmax = _unblock((xv.amax(1) * head.view(kb, m, kc)), rows)
         hmin = _unblock((xv.amin(1) * head.view(kb, m, kc)), rows)
-        one_class = (hmax <= hmin * (1.0 + FAST_CLASS_RTOL)).all(-1)
+        one_class = _one_class(hmax, hmin)
     tri = torch.ones(ny, ny, dtype=dt, device=device).tril_()
     # inclusive prefix sums along each row of the array: cinc[.., i, j, ..] = sum_{j' <= j} x
     cinc = torch.matmul(tri, x.view(kb * nx, ny, m * kc)).view(kb, n, m, kc)

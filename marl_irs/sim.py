@@ -195,8 +195,14 @@ def _fast_one_uav(cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor) -> t
         a = _solve_fast_unchecked(channel_weights(cfg, bs[rows], uavs[rows], trains[rows]))
         train_of[rows] = a.train_of
         served[rows] = a.served
-        counts[rows] = torch.zeros_like(counts[rows]).scatter_add_(-1, a.train_of.unsqueeze(1), torch.ones_like(a.train_of.unsqueeze(1)))
+        counts[rows] = _elements_per_train(a.train_of, 1, counts.shape[-1])
     return served, train_of, counts
+
+
+def _elements_per_train(train_of: Tensor, n_uav: int, n_train: int) -> Tensor:
+    """``[B, U, M]`` long: how many of each UAV's elements ``train_of [B, U*N]`` gives each train."""
+    to = train_of.reshape(train_of.shape[0], n_uav, -1)
+    return torch.zeros(to.shape[0], n_uav, n_train, dtype=torch.long, device=to.device).scatter_add_(-1, to, torch.ones_like(to))
 
 
 @functools.lru_cache(maxsize=64)
@@ -531,7 +537,7 @@ class Simulator:
             n_viol = torch.zeros(b, dtype=torch.long, device=self.device)
         self.uav = new
         # 3-5. channel, assignment, rates
-        rates, train_of, self._counts = _slot(cfg, self.bs, new, tpos, None, self._assign_seed())
+        rates, train_of, self._counts = self._slot_rates(self.bs, new, tpos)
         min_rate = rates.amin(-1)
         # 6. reward and flags
         if cfg.reward == "minrate":
@@ -624,9 +630,7 @@ class Simulator:
         """``[B, U, M]`` long: how many of each UAV's elements serve each train now."""
         if self._np is None and self._counts is not None:  # the assignment's own counts
             return self._counts.clone()
-        b, u, m = self.batch_size, self.n_uav, self.n_train
-        to = self.train_of.reshape(b, u, -1)
-        return torch.zeros(b, u, m, dtype=torch.long, device=self.device).scatter_add_(-1, to, torch.ones_like(to))
+        return _elements_per_train(self.train_of, self.n_uav, self.n_train)
 
 
 def _gather_tracks(trains: TrainState) -> tuple[Tensor, Tensor]:
