@@ -1083,7 +1083,7 @@ def _fast_factored(f: _ch.WeightFactors) -> tuple[Tensor, Tensor, Tensor, Tensor
     k = _count_split(hmean, n)  # [K, M]
     train_of = _blocks_to_trains(k.long().unsqueeze(1), n)
     # served_m = head_m (P_m(end_m) - P_m(start_m)), P_m(p) = sum_{n < p} x[n, m]
-    kl = _ch._block(k, kc).contiguous()  # [Kb, M, Kc]
+    kl = _ch.block_rows(k, kc).contiguous()  # [Kb, M, Kc]
     end = kl.cumsum(1)
     pts = torch.stack([end - kl, end], 1)  # [Kb, 2, M, Kc]: each train's block [start, end)
     last = (pts - 1.0).clamp_min(0.0).long()  # the block's last element before the point

@@ -320,7 +320,7 @@ BATCH_INNER_MIN_ROWS = 64
 ROW_BLOCK = 32
 
 
-def _block(x: Tensor, kc: int) -> Tensor:
+def block_rows(x: Tensor, kc: int) -> Tensor:
     """``[K, *rest] -> [ceil(K / kc), *rest, kc]``, rows padded by repeating the last one."""
     pad = (-x.shape[0]) % kc
     if pad:
@@ -374,13 +374,13 @@ def _exact_exponent(
     if batch_inner:  # [Kb, Nx, Ny, M, Kc]
         kc = ROW_BLOCK
         kb = -(-k // kc)
-        xt = (px @ _block(cx, kc).reshape(kb, 3, m * kc)).to(dtype).view(kb, nx, 1, m, kc)
-        yt = (py @ _block(cy, kc).reshape(kb, 2, m * kc)).to(dtype).view(kb, 1, ny, m, kc)
-        xb = (px @ _block(cbx, kc)).to(dtype).view(kb, nx, 1, 1, kc)
-        yb = (py @ _block(cby, kc)).to(dtype).view(kb, 1, ny, 1, kc)
-        lo_t = _block(lo_t, kc).to(dtype).contiguous().view(kb, 1, 1, m, kc)
-        lo_b = _block(lo_b, kc).to(dtype).contiguous().view(kb, 1, 1, 1, kc)
-        head = _block(head, kc).to(dtype).contiguous().view(kb, 1, 1, m, kc)
+        xt = (px @ block_rows(cx, kc).reshape(kb, 3, m * kc)).to(dtype).view(kb, nx, 1, m, kc)
+        yt = (py @ block_rows(cy, kc).reshape(kb, 2, m * kc)).to(dtype).view(kb, 1, ny, m, kc)
+        xb = (px @ block_rows(cbx, kc)).to(dtype).view(kb, nx, 1, 1, kc)
+        yb = (py @ block_rows(cby, kc)).to(dtype).view(kb, 1, ny, 1, kc)
+        lo_t = block_rows(lo_t, kc).to(dtype).contiguous().view(kb, 1, 1, m, kc)
+        lo_b = block_rows(lo_b, kc).to(dtype).contiguous().view(kb, 1, 1, 1, kc)
+        head = block_rows(head, kc).to(dtype).contiguous().view(kb, 1, 1, m, kc)
     else:  # [K, M, Nx, Ny]
         xt = (cx.transpose(1, 2) @ px.t()).to(dtype).view(k, m, nx, 1)
         yt = (cy.transpose(1, 2) @ py.t()).to(dtype).view(k, m, 1, ny)
