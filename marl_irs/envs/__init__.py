@@ -4,9 +4,13 @@
 * :class:`IRSUAVBatchedEnv`: TorchRL ``EnvBase`` with ``batch_size=[B]``, group ``"uav"``.
 """
 
-from marl_irs.envs.pettingzoo_env import IRSUAVParallelEnv, build_config
+#: the agent group of both front-ends' TorchRL keys (``("uav", "observation")``, ...); the one
+#: definition, which training and evaluation import
+GROUP = "uav"
 
-__all__ = ["IRSUAVBatchedEnv", "IRSUAVParallelEnv", "build_config"]
+from marl_irs.envs.pettingzoo_env import IRSUAVParallelEnv, build_config  # noqa: E402
+
+__all__ = ["GROUP", "IRSUAVBatchedEnv", "IRSUAVParallelEnv", "build_config"]
 
 
 def __getattr__(name: str):

@@ -39,12 +39,11 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from marl_irs.config import EnvConfig
+from marl_irs.envs import GROUP
 from marl_irs.envs.pettingzoo_env import build_config
 from marl_irs.sim import Simulator, StepOutput
 
 __all__ = ["IRSUAVBatchedEnv"]
-
-GROUP = "uav"
 
 
 class IRSUAVBatchedEnv(EnvBase):
