@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from marl_irs.channel import ChannelParams
+from marl_irs.config import ChannelParams
 
 
 # ----------------------------------------------------------------------------------------

@@ -15,7 +15,6 @@ import torch
 
 from marl_irs.channel import (
     LOG_CEIL,
-    SPEED_OF_LIGHT_MPS,
     ChannelParams,
     additive_weight_factors,
     element_phases,
@@ -31,6 +30,7 @@ from marl_irs.channel import (
 )
 
 BW = 20e6
+SPEED_OF_LIGHT_MPS = 299_792_458.0
 DTYPES = [torch.float32, torch.float64]
 # float32 results are compared with a float64 reference evaluated at the float32-rounded inputs
 RTOL = {torch.float32: 1e-5, torch.float64: 1e-11}

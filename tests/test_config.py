@@ -16,7 +16,7 @@ from marl_irs.config import (
     ConfigError,
     EnvConfig,
     TrackConfig,
-    TrainConfig,
+    RailwayConfig,
     UAVConfig,
     env_config_from_dict,
 )
@@ -68,7 +68,7 @@ def test_paper_yaml_equals_the_defaults_and_lists_every_field():
     raw = OmegaConf.to_container(OmegaConf.load(ENV_DIR / "paper.yaml"))
     missing = {f.name for f in dataclasses.fields(EnvConfig)} - set(raw)
     assert not missing, f"configs/env/paper.yaml lacks EnvConfig fields {sorted(missing)}"
-    for key, cls in (("uav", UAVConfig), ("train", TrainConfig), ("channel", ChannelParams)):
+    for key, cls in (("uav", UAVConfig), ("train", RailwayConfig), ("channel", ChannelParams)):
         missing = {f.name for f in dataclasses.fields(cls)} - set(raw[key])
         assert not missing, f"configs/env/paper.yaml lacks {key} fields {sorted(missing)}"
 

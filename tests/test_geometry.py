@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from marl_irs.channel import ChannelParams
-from marl_irs.config import EnvConfig, TrackConfig, TrainConfig, UAVConfig
+from marl_irs.config import EnvConfig, TrackConfig, RailwayConfig, UAVConfig
 from marl_irs.geometry import (
     TrainState,
     arc_track,
@@ -211,7 +211,7 @@ def test_paper_scenario_follows_its_config():
         n_uav=2,
         n_train=3,
         uav=UAVConfig(start_m=((100.0, 100.0, 80.0), (200.0, 100.0, 90.0))),
-        train=TrainConfig(speed_mps=50.0, track=(1, 1, 0), start_s_m=(0.0, 10.0, 20.0), direction=(1, -1, 1)),
+        train=RailwayConfig(speed_mps=50.0, track=(1, 1, 0), start_s_m=(0.0, 10.0, 20.0), direction=(1, -1, 1)),
         tracks=(
             TrackConfig(kind="straight", start_xy_m=(0.0, 0.0), end_xy_m=(1000.0, 0.0)),
             TrackConfig(kind="arc", center_xy_m=(0.0, 0.0), radius_m=500.0, start_deg=0.0, end_deg=90.0),

@@ -14,7 +14,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from marl_irs._validate import ConfigError
+from marl_irs.config.validate import ConfigError
 from marl_irs.training.checkpoint import CheckpointMismatch
 from marl_irs.training.config import train_config_from_dict
 

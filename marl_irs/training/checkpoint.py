@@ -16,7 +16,7 @@ from typing import Any
 
 import torch
 
-from marl_irs._validate import ConfigError
+from marl_irs.config.validate import ConfigError
 
 STATE_FILE = "state.pt"
 BUFFER_DIR = "buffer"

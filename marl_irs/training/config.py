@@ -14,7 +14,7 @@ import json
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from marl_irs._validate import ConfigError, check_choice, check_number
+from marl_irs.config.validate import ConfigError, check_choice, check_number
 from marl_irs.config import EnvConfig, env_config_from_dict
 
 BACKENDS = ("batched", "pettingzoo")

@@ -1,8 +1,8 @@
 """Typed, validated scenario configuration (the ``env`` group of the Hydra configs).
 
-``configs/env/*.yaml`` map one-to-one onto :class:`EnvConfig`; :func:`env_config_from_dict`
-builds it from a plain dict or an OmegaConf node, rejecting unknown keys, and every dataclass
-validates its fields on construction. A bad value raises :class:`ConfigError` naming the field
+``configs/env/*.yaml`` map one-to-one onto :class:`EnvConfig`
+(:func:`marl_irs.config.from_dict.env_config_from_dict` builds it from a plain dict or an
+OmegaConf node); every dataclass validates its fields on construction. A bad value raises :class:`ConfigError` naming the field
 and its allowed range, e.g. ``env.uav.l_min_m = 400.0 must be < env.uav.l_max_m = 350.0``.
 
 Defaults are the paper's table 1 and DESIGN.md; the values the paper leaves open (track shape,
@@ -15,17 +15,19 @@ import dataclasses
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from marl_irs._validate import ConfigError, check_choice, check_number, check_vector
-from marl_irs.channel import RATE_MODELS, ChannelParams
+from marl_irs.config.validate import ConfigError, check_choice, check_number, check_vector
+from marl_irs.config.channel_params import RATE_MODELS, ChannelParams
 
 __all__ = [
     "ASSIGNMENT_METHODS",
-    "ConfigError",
+    "LAYOUTS",
+    "REWARDS",
+    "SEPARATION_MODES",
+    "TRACK_KINDS",
     "EnvConfig",
+    "RailwayConfig",
     "TrackConfig",
-    "TrainConfig",
     "UAVConfig",
-    "env_config_from_dict",
     "paper_config",
 ]
 
@@ -120,7 +122,7 @@ class UAVConfig:
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class RailwayConfig:
     """Train schedule of the fixed (paper) layout.
 
     Attributes:
@@ -175,7 +177,7 @@ class EnvConfig:
         area_m: ``(x_min, x_max, y_min, y_max)`` of the service area: random BS positions and
             observation normalisation.
         tracks: the tracks of the paper layout.
-        uav, train: kinematics (:class:`UAVConfig`, :class:`TrainConfig`).
+        uav, train: kinematics (:class:`UAVConfig`, :class:`RailwayConfig`).
         channel: IRS geometry and channel constants (:class:`marl_irs.channel.ChannelParams`).
         rate_model: ``"additive"`` (eq. 9, the paper) or ``"coherent"``.
         phase_bits: phase quantisation of the coherent model (``None`` = continuous).
@@ -201,7 +203,7 @@ class EnvConfig:
     area_m: tuple[float, float, float, float] = (0.0, 1100.0, 0.0, 700.0)
     tracks: tuple[TrackConfig, ...] = field(default_factory=_default_tracks)
     uav: UAVConfig = field(default_factory=UAVConfig)
-    train: TrainConfig = field(default_factory=TrainConfig)
+    train: RailwayConfig = field(default_factory=RailwayConfig)
     channel: ChannelParams = field(default_factory=ChannelParams)
     rate_model: str = "additive"
     phase_bits: int | None = None
@@ -273,71 +275,3 @@ class EnvConfig:
 def paper_config() -> EnvConfig:
     """The paper's case: 1 UAV, 4 trains, 10 x 10 elements at 0.01 m (table 1)."""
     return EnvConfig()
-
-
-# ----------------------------------------------------------------------------------------
-# dict / OmegaConf -> dataclasses
-# ----------------------------------------------------------------------------------------
-_NESTED = {"uav": UAVConfig, "train": TrainConfig, "channel": ChannelParams}
-
-
-def _to_plain(obj: Any) -> Any:
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(obj, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(obj, resolve=True)
-    except ImportError:  # pragma: no cover - hydra-core is a dependency
-        pass
-    return obj
-
-
-def _tuplify(v: Any) -> Any:
-    if isinstance(v, list):
-        return tuple(_tuplify(x) for x in v)
-    return v
-
-
-def _build(cls: type, data: dict, prefix: str) -> Any:
-    if not isinstance(data, dict):
-        raise ConfigError(f"{prefix} must be a mapping, got {type(data).__name__}")
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"{prefix} has unknown key(s) {unknown}: allowed keys are {sorted(known)}")
-    kwargs = {}
-    for k, v in data.items():
-        if k in _NESTED and cls is EnvConfig:
-            v = v if isinstance(v, _NESTED[k]) else _build(_NESTED[k], v or {}, f"{prefix}.{k}")
-        elif k == "tracks" and cls is EnvConfig:
-            if not isinstance(v, (list, tuple)):
-                raise ConfigError(f"{prefix}.tracks must be a list of tracks")
-            v = tuple(
-                t if isinstance(t, TrackConfig) else _build(TrackConfig, t, f"{prefix}.tracks[{i}]")
-                for i, t in enumerate(v)
-            )
-        else:
-            v = _tuplify(v)
-        kwargs[k] = v
-    try:
-        obj = cls.__new__(cls)
-        cls.__init__(obj, **kwargs)
-    except TypeError as e:
-        raise ConfigError(f"{prefix}: {e}") from None
-    return obj
-
-
-def env_config_from_dict(data: Any, prefix: str = "env") -> EnvConfig:
-    """Build and validate an :class:`EnvConfig` from a dict or OmegaConf node."""
-    data = _to_plain(data)
-    if isinstance(data, EnvConfig):
-        return data
-    data = dict(data or {})
-    try:
-        return _build(EnvConfig, data, prefix)
-    except ConfigError as e:
-        # ChannelParams validates itself under the name "channel": report it under the prefix
-        msg = str(e)
-        if msg.startswith("channel.") and not msg.startswith(f"{prefix}."):
-            msg = f"{prefix}.{msg}"
-        raise ConfigError(msg) from None

@@ -1,0 +1,57 @@
+"""Every parameter dataclass of the project and its validation (the bottom layer).
+
+* :mod:`marl_irs.config.validate`: :class:`ConfigError` and the field checks;
+* :mod:`marl_irs.config.channel_params`: :class:`ChannelParams` (table 1), the rate and
+  path-loss model names and the dB helpers;
+* :mod:`marl_irs.config.env`: the scenario (:class:`EnvConfig` and its parts);
+* :mod:`marl_irs.config.from_dict`: :func:`env_config_from_dict` (``configs/env/*.yaml``).
+
+Nothing here imports from ``marl_irs`` outside this package.
+"""
+
+from marl_irs.config.channel_params import (
+    PATHLOSS_MODELS,
+    RATE_MODELS,
+    ChannelParams,
+    db_to_linear,
+    dbm_to_watt,
+    pattern_gain,
+)
+from marl_irs.config.env import (
+    ASSIGNMENT_METHODS,
+    LAYOUTS,
+    REWARDS,
+    SEPARATION_MODES,
+    TRACK_KINDS,
+    EnvConfig,
+    RailwayConfig,
+    TrackConfig,
+    UAVConfig,
+    paper_config,
+)
+from marl_irs.config.from_dict import env_config_from_dict
+from marl_irs.config.validate import ConfigError, check_choice, check_number, check_vector
+
+__all__ = [
+    "ASSIGNMENT_METHODS",
+    "LAYOUTS",
+    "PATHLOSS_MODELS",
+    "RATE_MODELS",
+    "REWARDS",
+    "SEPARATION_MODES",
+    "TRACK_KINDS",
+    "ChannelParams",
+    "ConfigError",
+    "EnvConfig",
+    "RailwayConfig",
+    "TrackConfig",
+    "UAVConfig",
+    "check_choice",
+    "check_number",
+    "check_vector",
+    "db_to_linear",
+    "dbm_to_watt",
+    "env_config_from_dict",
+    "paper_config",
+    "pattern_gain",
+]
