@@ -54,7 +54,12 @@ MS = (4, 16)
 # ----------------------------------------------------------------------------------------
 def paper_positions(b: int, m: int, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     uav = torch.stack(
-        [torch.rand(b, 1, generator=gen) * 1100, torch.rand(b, 1, generator=gen) * 700, 50 + torch.rand(b, 1, generator=gen) * 300], -1
+        [
+            torch.rand(b, 1, generator=gen) * 1100,
+            torch.rand(b, 1, generator=gen) * 700,
+            50 + torch.rand(b, 1, generator=gen) * 300,
+        ],
+        -1,
     ).double()
     xs = -2000 + torch.rand(b, m, generator=gen) * 5500
     ys = torch.where(torch.rand(b, m, generator=gen) < 0.5, 0.0, -10.0)
@@ -96,7 +101,12 @@ def cpsat_plain(w: np.ndarray, time_limit_s: float) -> tuple[np.ndarray | None, 
         model.add_exactly_one(row)
     z = model.new_int_var(0, int(wi.sum(0).min()), "Z")
     for j in range(m):
-        model.add(cp_model.LinearExpr.weighted_sum([x[i][j] for i in range(n)], [int(v) for v in wi[:, j]]) >= z)
+        model.add(
+            cp_model.LinearExpr.weighted_sum(
+                [x[i][j] for i in range(n)], [int(v) for v in wi[:, j]]
+            )
+            >= z
+        )
     model.maximize(z)
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = time_limit_s
@@ -193,7 +203,13 @@ def bench_one(args, rows, kind, n, m, seed, w) -> None:
         obj = float(A.objective_of(w, t)) if t is not None else math.nan
         proven = t is not None and obj >= ub * (1 - 1e-6)
         res["cpsat_plain"] = (t, obj, ub, proven, "optimal" if proven else "limit", dt)
-    if args.gekko and kind == "paper" and m == 4 and n <= (16 if quick else 100) and seed < (1 if quick else 2):
+    if (
+        args.gekko
+        and kind == "paper"
+        and m == 4
+        and n <= (16 if quick else 100)
+        and seed < (1 if quick else 2)
+    ):
         t, dt = gekko_apopt(w, 120.0)
         if t is not None:
             res["gekko"] = (t, float(A.objective_of(w, t)), math.nan, False, "local", dt)
@@ -202,11 +218,21 @@ def bench_one(args, rows, kind, n, m, seed, w) -> None:
     for name, (_, obj, bnd, opt, st, dt) in res.items():
         rows.append(
             dict(
-                kind=kind, n=n, m=m, instance=seed, method=name, time_s=dt, objective=obj, bound=bnd,
-                own_gap=(bnd - obj) / bnd if bnd and not math.isnan(bnd) and math.isfinite(bnd) else math.nan,
+                kind=kind,
+                n=n,
+                m=m,
+                instance=seed,
+                method=name,
+                time_s=dt,
+                objective=obj,
+                bound=bnd,
+                own_gap=(bnd - obj) / bnd
+                if bnd and not math.isnan(bnd) and math.isfinite(bnd)
+                else math.nan,
                 gap_vs_best_bound=(best_bound - obj) / best_bound if best_bound > 0 else 0.0,
                 below_best_found=(best_obj - obj) / best_obj if best_obj > 0 else 0.0,
-                proven=bool(opt), status=st,
+                proven=bool(opt),
+                status=st,
             )
         )
 
@@ -218,7 +244,9 @@ def fast_throughput(args, rows: list[dict]) -> None:
     gen = torch.Generator().manual_seed(5)
     uav, trains = paper_positions(b, m, gen)
     p = ChannelParams(nx=10, ny=10)
-    w = torch.cat([element_weights(BS, uav[i : i + 5000], trains[i : i + 5000], p) for i in range(0, b, 5000)]).float()
+    w = torch.cat(
+        [element_weights(BS, uav[i : i + 5000], trains[i : i + 5000], p) for i in range(0, b, 5000)]
+    ).float()
     w = w / w.amax(dim=(1, 2), keepdim=True)  # normalise per instance (float32-safe)
     for threads in (1, 2):
         torch.set_num_threads(threads)
@@ -233,13 +261,25 @@ def fast_throughput(args, rows: list[dict]) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", A.AssignmentNotProvenWarning)
             tl = 0.3 if args.quick else 5.0
-            ref = np.array([A.solve(w[i].double().numpy(), time_limit_s=tl).objective for i in range(k)])
+            ref = np.array(
+                [A.solve(w[i].double().numpy(), time_limit_s=tl).objective for i in range(k)]
+            )
         fo = r.objective[:k].double().numpy()
         true_gap = 1 - fo / ref
         rows.append(
-            dict(kind="paper", n=n, m=m, batch=b, threads=threads, inst_per_s=b / wall, wall_s=wall,
-                 gap_to_opt_median=float(np.median(true_gap)), gap_to_opt_max=float(true_gap.max()),
-                 reported_gap_median=float(r.gap.median()), reported_gap_max=float(r.gap.max()))
+            dict(
+                kind="paper",
+                n=n,
+                m=m,
+                batch=b,
+                threads=threads,
+                inst_per_s=b / wall,
+                wall_s=wall,
+                gap_to_opt_median=float(np.median(true_gap)),
+                gap_to_opt_max=float(true_gap.max()),
+                reported_gap_median=float(r.gap.median()),
+                reported_gap_max=float(r.gap.max()),
+            )
         )
     torch.set_num_threads(2)
     # random weights: gap to the exact solver's best (bounded) result
@@ -253,10 +293,20 @@ def fast_throughput(args, rows: list[dict]) -> None:
     bnd = np.array([e.bound for e in ex])
     fo = r.objective.numpy()
     rows.append(
-        dict(kind="random", n=n, m=m, batch=k, threads=2, inst_per_s=math.nan, wall_s=r.wall_time_s,
-             gap_to_opt_median=float(np.median(1 - fo / best)), gap_to_opt_max=float((1 - fo / best).max()),
-             reported_gap_median=float(r.gap.median()), reported_gap_max=float(r.gap.max()),
-             exact_bound_gap_max=float(((bnd - best) / bnd).max()))
+        dict(
+            kind="random",
+            n=n,
+            m=m,
+            batch=k,
+            threads=2,
+            inst_per_s=math.nan,
+            wall_s=r.wall_time_s,
+            gap_to_opt_median=float(np.median(1 - fo / best)),
+            gap_to_opt_max=float((1 - fo / best).max()),
+            reported_gap_median=float(r.gap.median()),
+            reported_gap_max=float(r.gap.max()),
+            exact_bound_gap_max=float(((bnd - best) / bnd).max()),
+        )
     )
 
 
@@ -279,8 +329,12 @@ def plot(path: Path, rows: list[dict]) -> None:
     import matplotlib.pyplot as plt
 
     styles = {
-        "exact": ("C0", "o"), "exact_1e-4": ("C1", "s"), "exact_1e-3": ("C2", "^"),
-        "fast": ("C3", "v"), "cpsat_plain": ("C4", "x"), "gekko": ("k", "*"),
+        "exact": ("C0", "o"),
+        "exact_1e-4": ("C1", "s"),
+        "exact_1e-3": ("C2", "^"),
+        "fast": ("C3", "v"),
+        "cpsat_plain": ("C4", "x"),
+        "gekko": ("k", "*"),
     }
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     for ax, m in zip(axes, MS):
@@ -312,28 +366,37 @@ def plot(path: Path, rows: list[dict]) -> None:
 
 def summary(rows: list[dict], fast_rows: list[dict]) -> str:
     out = []
-    out.append("| weights | N | M | method | median time | max time | proven | max certified gap | max gap to best bound |")
+    out.append(
+        "| weights | N | M | method | median time | max time | proven | max certified gap "
+        "| max gap to best bound |"
+    )
     out.append("|---|---|---|---|---|---|---|---|---|")
-    keys = sorted({(r["kind"], r["m"], r["n"], r["method"]) for r in rows}, key=lambda k: (k[0], k[1], k[2], k[3]))
+    keys = sorted(
+        {(r["kind"], r["m"], r["n"], r["method"]) for r in rows},
+        key=lambda k: (k[0], k[1], k[2], k[3]),
+    )
     for kind, m, n, meth in keys:
         sel = [r for r in rows if (r["kind"], r["m"], r["n"], r["method"]) == (kind, m, n, meth)]
         ts = [r["time_s"] for r in sel]
         og = [r["own_gap"] for r in sel if not math.isnan(r["own_gap"])]
+        certified = f"{max(og):.1e}" if og else "-"
+        worst = max(r["gap_vs_best_bound"] for r in sel)
         out.append(
             f"| {kind} | {n} | {m} | {meth} | {fmt_t(statistics.median(ts))} | {fmt_t(max(ts))} | "
-            f"{sum(r['proven'] for r in sel)}/{len(sel)} | {max(og):.1e} | {max(r['gap_vs_best_bound'] for r in sel):.1e} |"
-            if og else
-            f"| {kind} | {n} | {m} | {meth} | {fmt_t(statistics.median(ts))} | {fmt_t(max(ts))} | "
-            f"{sum(r['proven'] for r in sel)}/{len(sel)} | - | {max(r['gap_vs_best_bound'] for r in sel):.1e} |"
+            f"{sum(r['proven'] for r in sel)}/{len(sel)} | {certified} | {worst:.1e} |"
         )
     out.append("")
-    out.append("| fast, batched | N | M | batch | torch threads | instances/s | gap to optimum (median / max) | reported gap (median / max) |")
+    out.append(
+        "| fast, batched | N | M | batch | torch threads | instances/s "
+        "| gap to optimum (median / max) | reported gap (median / max) |"
+    )
     out.append("|---|---|---|---|---|---|---|---|")
     for r in fast_rows:
         ips = "-" if math.isnan(r["inst_per_s"]) else f"{r['inst_per_s']:.3g}"
         out.append(
             f"| {r['kind']} | {r['n']} | {r['m']} | {r['batch']} | {r['threads']} | {ips} | "
-            f"{r['gap_to_opt_median']:.1e} / {r['gap_to_opt_max']:.1e} | {r['reported_gap_median']:.1e} / {r['reported_gap_max']:.1e} |"
+            f"{r['gap_to_opt_median']:.1e} / {r['gap_to_opt_max']:.1e} | "
+            f"{r['reported_gap_median']:.1e} / {r['reported_gap_max']:.1e} |"
         )
     return "\n".join(out)
 
@@ -344,24 +407,43 @@ def fmt_t(s: float) -> str:
 
 def targets(rows: list[dict]) -> str:
     def med(kind, n, m, meth):
-        v = [r["time_s"] for r in rows if (r["kind"], r["n"], r["m"], r["method"]) == (kind, n, m, meth)]
+        v = [
+            r["time_s"]
+            for r in rows
+            if (r["kind"], r["n"], r["m"], r["method"]) == (kind, n, m, meth)
+        ]
         return statistics.median(v) if v else math.nan
 
     e0, e4 = med("paper", 100, 4, "exact"), med("paper", 100, 4, "exact_1e-4")
     cp, gk = med("paper", 100, 4, "cpsat_plain"), med("paper", 100, 4, "gekko")
-    big = [r["time_s"] for r in rows if (r["kind"], r["n"], r["m"], r["method"]) == ("paper", 10000, 16, "exact_1e-3")]
-    big_ok = [r["status"] in ("optimal", "gap") for r in rows if (r["kind"], r["n"], r["m"], r["method"]) == ("paper", 10000, 16, "exact_1e-3")]
+    big = [
+        r["time_s"]
+        for r in rows
+        if (r["kind"], r["n"], r["m"], r["method"]) == ("paper", 10000, 16, "exact_1e-3")
+    ]
+    big_ok = [
+        r["status"] in ("optimal", "gap")
+        for r in rows
+        if (r["kind"], r["n"], r["m"], r["method"]) == ("paper", 10000, 16, "exact_1e-3")
+    ]
+    gekko = fmt_t(gk) if not math.isnan(gk) else "n/a"
+    big_med = fmt_t(statistics.median(big)) if big else "n/a"
+    big_max = fmt_t(max(big)) if big else "n/a"
     lines = [
-        f"N=100 M=4 exact rel_gap=0: median {fmt_t(e0)}; plain CP-SAT {fmt_t(cp)}; ratio {cp / e0:.0f}x",
-        f"N=100 M=4 exact rel_gap=1e-4: median {fmt_t(e4)}; GEKKO {fmt_t(gk) if not math.isnan(gk) else 'n/a'}; ratio {gk / e4:.0f}x",
-        f"N=10000 M=16 exact rel_gap=1e-3: median {fmt_t(statistics.median(big)) if big else 'n/a'}, max {fmt_t(max(big)) if big else 'n/a'}, gap reached {sum(big_ok)}/{len(big_ok)}",
+        f"N=100 M=4 exact rel_gap=0: median {fmt_t(e0)}; plain CP-SAT {fmt_t(cp)}; "
+        f"ratio {cp / e0:.0f}x",
+        f"N=100 M=4 exact rel_gap=1e-4: median {fmt_t(e4)}; GEKKO {gekko}; ratio {gk / e4:.0f}x",
+        f"N=10000 M=16 exact rel_gap=1e-3: median {big_med}, max {big_max}, "
+        f"gap reached {sum(big_ok)}/{len(big_ok)}",
     ]
     return "\n".join(lines)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="sub-minute run (fewer instances and sizes)")
+    ap.add_argument(
+        "--quick", action="store_true", help="sub-minute run (fewer instances and sizes)"
+    )
     ap.add_argument("--no-gekko", dest="gekko", action="store_false", help="skip GEKKO/APOPT")
     ap.add_argument("--out", default=str(ROOT / "docs" / "figures"), help="output folder")
     args = ap.parse_args()
@@ -377,8 +459,12 @@ def main() -> None:
     write_csv(out / f"assignment_bench{tag}.csv", rows)
     write_csv(out / f"assignment_fast{tag}.csv", fast_rows)
     plot(out / f"assignment_time_vs_n{tag}.png", rows)
-    print(f"# bench_assignment {'--quick ' if args.quick else ''}on {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cores, torch {torch.__version__}, {time.strftime('%Y-%m-%d')}, {time.perf_counter() - t0:.0f} s")
+    cpu = platform.processor() or platform.machine()
+    print(
+        f"# bench_assignment {'--quick ' if args.quick else ''}on {cpu}, "
+        f"{os.cpu_count()} cores, torch {torch.__version__}, {time.strftime('%Y-%m-%d')}, "
+        f"{time.perf_counter() - t0:.0f} s"
+    )
     print(summary(rows, fast_rows))
     print()
     print(targets(rows))

@@ -21,7 +21,9 @@ from marl_irs.envs import build_config
 from marl_irs.sim import Simulator, channel_weights
 
 
-def fast_over_exact(n_uav: int, slots: int = 6, batch: int = 64, every: int = 8, seed: int = 0) -> list[float]:
+def fast_over_exact(
+    n_uav: int, slots: int = 6, batch: int = 64, every: int = 8, seed: int = 0
+) -> list[float]:
     """Ratios ``fast objective / exact objective`` on ``slots * batch / every`` paper states."""
     cfg = build_config(n_uav=n_uav)
     sim = Simulator(cfg, batch, seed=seed, executor="torch")

@@ -12,6 +12,12 @@ import pytest
 import torch
 
 from marl_irs import assignment as A
+from marl_irs.assignment import exact
+from marl_irs.assignment.api import solve_fast_unchecked
+from marl_irs.assignment.bounds import lp_newton, prefix_sums, split_bound
+from marl_irs.assignment.counts import blocks_to_trains, class_swaps, fill_class, first_extreme
+from marl_irs.assignment.heuristics import greedy_pick
+from marl_irs.assignment.refine import fast_batched
 from marl_irs.channel import ChannelParams, element_weights, served_weight
 
 BS = torch.tensor([550.0, 350.0, 0.0], dtype=torch.float64)
@@ -29,10 +35,16 @@ def brute_force(w: np.ndarray) -> tuple[float, np.ndarray]:
     return float(z[k]), assign[k]
 
 
-def paper_weights(m: int, nx: int, seed: int, model: str = "additive", n_uav: int = 1) -> np.ndarray:
+def paper_weights(
+    m: int, nx: int, seed: int, model: str = "additive", n_uav: int = 1
+) -> np.ndarray:
     g = torch.Generator().manual_seed(seed)
     uav = torch.stack(
-        [torch.rand(n_uav, generator=g) * 1100, torch.rand(n_uav, generator=g) * 700, 50 + torch.rand(n_uav, generator=g) * 300],
+        [
+            torch.rand(n_uav, generator=g) * 1100,
+            torch.rand(n_uav, generator=g) * 700,
+            50 + torch.rand(n_uav, generator=g) * 300,
+        ],
         -1,
     ).double()
     xs = -2000 + torch.rand(m, generator=g) * 5500
@@ -83,7 +95,9 @@ def test_exact_equals_brute_force(name, w):
 
 def test_exact_exercises_search_stage():
     """Random small instances are not all closed by the bounds: CP-SAT must have proven some."""
-    stages = {A.solve(w, time_limit_s=5.0).info["stage"] for name, w in SMALL if name.startswith("random")}
+    stages = {
+        A.solve(w, time_limit_s=5.0).info["stage"] for name, w in SMALL if name.startswith("random")
+    }
     assert "cpsat" in stages
 
 
@@ -108,14 +122,24 @@ def test_identical_elements_closed_form():
     w = np.tile([1.0, 2.0, 3.0], (6, 1))
     r = A.solve(w)
     assert r.optimal and r.objective == pytest.approx(3.0)
-    assert np.bincount(r.train_of, minlength=3).tolist() == [3, 2, 1] or r.objective == pytest.approx(3.0)
+    counts = np.bincount(r.train_of, minlength=3).tolist()
+    assert counts == [3, 2, 1] or r.objective == pytest.approx(3.0)
     assert A.count_bound(w) == pytest.approx(3.0)
     # far-field channel weights are exactly identical per UAV: the count bound is the optimum
     p = ChannelParams(nx=6, ny=6, far_field=True)
-    trains = torch.tensor([[100.0, 0.0, 0.0], [900.0, -10.0, 0.0], [-300.0, 0.0, 0.0]], dtype=torch.float64)
-    wf = element_weights(BS, torch.tensor([[400.0, 200.0, 150.0]], dtype=torch.float64), trains, p).numpy()
+    trains = torch.tensor(
+        [[100.0, 0.0, 0.0], [900.0, -10.0, 0.0], [-300.0, 0.0, 0.0]], dtype=torch.float64
+    )
+    wf = element_weights(
+        BS, torch.tensor([[400.0, 200.0, 150.0]], dtype=torch.float64), trains, p
+    ).numpy()
     b = wf[0]
-    z = max(k * b[j] for j in range(3) for k in range(1, 37) if sum(math.ceil(k * b[j] / bb - 1e-12) for bb in b) <= 36)
+    z = max(
+        k * b[j]
+        for j in range(3)
+        for k in range(1, 37)
+        if sum(math.ceil(k * b[j] / bb - 1e-12) for bb in b) <= 36
+    )
     rf = A.solve(wf)
     assert rf.optimal and rf.objective == pytest.approx(z, rel=1e-12)
     assert rf.info["stage"] == "bounds"
@@ -176,7 +200,9 @@ def test_equal_and_random_schemes():
 
 
 def test_batched_equals_unbatched():
-    ws = np.stack([paper_weights(4, 4, s) for s in range(3)] + [np.random.default_rng(9).random((16, 4))])
+    ws = np.stack(
+        [paper_weights(4, 4, s) for s in range(3)] + [np.random.default_rng(9).random((16, 4))]
+    )
     rb = A.solve(ws, time_limit_s=5.0)
     assert rb.train_of.shape == (4, 16) and rb.objective.shape == (4,) and rb.optimal.shape == (4,)
     for i in range(4):
@@ -252,7 +278,9 @@ def test_degenerate_cases():
 
 def test_phases_and_rates_wrappers():
     uav = torch.tensor([[420.0, 180.0, 120.0]], dtype=torch.float64)
-    trains = torch.tensor([[300.0, 0.0, 0.0], [900.0, -10.0, 0.0], [-500.0, 0.0, 0.0]], dtype=torch.float64)
+    trains = torch.tensor(
+        [[300.0, 0.0, 0.0], [900.0, -10.0, 0.0], [-500.0, 0.0, 0.0]], dtype=torch.float64
+    )
     p = ChannelParams(nx=4, ny=4)
     w_add = element_weights(BS, uav, trains, p, "additive")
     r = A.solve(w_add)
@@ -277,7 +305,7 @@ def test_phases_and_rates_wrappers():
 
 
 def test_incomplete_status_when_search_stages_are_exhausted(monkeypatch):
-    monkeypatch.setattr(A, "CPSAT_MAX_PAIRS", 0)  # as for an instance too large for CP-SAT
+    monkeypatch.setattr(exact, "CPSAT_MAX_PAIRS", 0)  # as for an instance too large for CP-SAT
     w = np.random.default_rng(11).random((30, 3))
     with pytest.warns(A.AssignmentNotProvenWarning):
         r = A.solve(w, time_limit_s=5.0)
@@ -310,7 +338,7 @@ def test_fill_class_is_optimal_for_identical_elements():
         for dtype in (torch.float64, torch.float32):
             s_t = torch.tensor(served, dtype=dtype)[None]
             h_t = torch.tensor(h, dtype=dtype)[None]
-            k = A._fill_class(s_t, h_t, torch.tensor([float(c)], dtype=dtype))
+            k = fill_class(s_t, h_t, torch.tensor([float(c)], dtype=dtype))
             assert k.sum().item() == c and (k >= 0).all()
             got = float((s_t + k * h_t).min())
             assert got == pytest.approx(_best_counts(served, h, c), rel=1e-5), (served, h, c, k)
@@ -323,12 +351,12 @@ def test_first_extreme_is_first_argmin_and_argmax():
         v = torch.randint(0, 3, (m, 500), generator=g).double()
         for largest in (False, True):
             ref = (v.argmax(0) if largest else v.argmin(0)).view(1, -1)
-            assert torch.equal(A._first_extreme(v, largest), ref)
+            assert torch.equal(first_extreme(v, largest), ref)
 
 
 def test_blocks_to_trains_realises_counts():
     kk = torch.tensor([[[2, 0, 1], [1, 3, 0]], [[0, 0, 3], [4, 0, 0]]])  # [B=2, G=2, M=3]
-    t = A._blocks_to_trains(kk, 7)
+    t = blocks_to_trains(kk, 7)
     assert t.tolist() == [[0, 0, 2, 0, 1, 1, 1], [2, 2, 2, 0, 0, 0, 0]]
 
 
@@ -343,12 +371,17 @@ def test_fast_is_optimal_on_identical_elements_and_expanded_input():
         f = A.solve(w, "fast")
         r = A.solve(w[0].numpy())
         assert r.optimal
-        assert torch.allclose(f.objective, torch.full((3,), r.objective, dtype=torch.float64), rtol=1e-12)
+        assert torch.allclose(
+            f.objective, torch.full((3,), r.objective, dtype=torch.float64), rtol=1e-12
+        )
         assert bool(f.optimal.all())
-        assert torch.equal(f.train_of, A.solve(w.contiguous(), "fast").train_of)  # same as materialised
+        # the same as for the materialised tensor
+        assert torch.equal(f.train_of, A.solve(w.contiguous(), "fast").train_of)
         f32 = A.solve(w.float(), "fast")
         assert float(f32.objective[0]) == pytest.approx(r.objective, rel=1e-6)
-        assert bool((f32.bound >= f32.objective).all()) and float(f32.bound[0]) >= r.objective * (1 - 1e-6)
+        assert bool((f32.bound >= f32.objective).all()) and float(f32.bound[0]) >= r.objective * (
+            1 - 1e-6
+        )
     # a train that no element serves: optimum 0, proven
     row = torch.tensor([1.0, 0.0, 2.0], dtype=torch.float64)
     f = A.solve(row.view(1, 1, 3).expand(2, 5, 3), "fast")
@@ -359,7 +392,7 @@ def test_fast_is_optimal_on_identical_elements_and_expanded_input():
 def test_fast_on_several_uavs(n_uav):
     """Several IRS (one class each, 25 elements): the fast solution is valid, never above the
     proven optimum, its bound never below it, at least as good as the sequential greedy over
-    elements, and within a few per cent of the optimum (the class trades of _class_swaps; it
+    elements, and within a few per cent of the optimum (the class trades of class_swaps; it
     was 70-100 % before them)."""
     ratios = []
     for seed in range(6):
@@ -371,7 +404,7 @@ def test_fast_on_several_uavs(n_uav):
         f = A.solve(wt, "fast")
         assert float(f.objective) <= r.bound * (1 + 1e-12)
         assert float(f.bound) >= r.objective * (1 - 1e-12)
-        _, z_greedy, _ = A._fast_batched(wt.unsqueeze(-1).contiguous())
+        _, z_greedy, _ = fast_batched(wt.unsqueeze(-1).contiguous())
         assert float(f.objective) >= float(z_greedy[0]) * (1 - 1e-12)
         served = served_weight(wt, f.train_of)
         assert float(served.min()) == pytest.approx(float(f.objective), rel=1e-12)
@@ -385,14 +418,20 @@ def test_class_swaps_undo_a_bad_split():
     and >= 0, and never lower the worst train."""
     h = torch.tensor([[[1.0, 0.1], [0.1, 1.0]]], dtype=torch.float64)
     kk = torch.tensor([[[50.0, 50.0], [50.0, 50.0]]], dtype=torch.float64)
-    out = A._class_swaps(kk, h, 20)
-    torch.testing.assert_close(out, torch.tensor([[[100.0, 0.0], [0.0, 100.0]]], dtype=torch.float64))
+    out = class_swaps(kk, h, 20)
+    torch.testing.assert_close(
+        out, torch.tensor([[[100.0, 0.0], [0.0, 100.0]]], dtype=torch.float64)
+    )
     g = torch.Generator().manual_seed(0)
     for _ in range(20):
-        b, gcl, m = 64, int(torch.randint(2, 5, (1,), generator=g)), int(torch.randint(2, 7, (1,), generator=g))
+        b, gcl, m = (
+            64,
+            int(torch.randint(2, 5, (1,), generator=g)),
+            int(torch.randint(2, 7, (1,), generator=g)),
+        )
         h = torch.rand(b, gcl, m, generator=g, dtype=torch.float64) ** 3 + 1e-3
         kk = torch.randint(0, 30, (b, gcl, m), generator=g).to(torch.float64)
-        out = A._class_swaps(kk, h, 4 * gcl * m)
+        out = class_swaps(kk, h, 4 * gcl * m)
         torch.testing.assert_close(out.sum(-1), kk.sum(-1))
         assert bool((out >= 0).all()) and bool((out == out.round()).all())
         assert bool(((out * h).sum(1).amin(-1) >= (kk * h).sum(1).amin(-1) * (1 - 1e-12)).all())
@@ -418,7 +457,7 @@ def test_fast_many_trains_and_classes():
 
 
 def _heap_greedy_reference(w: np.ndarray, order: np.ndarray) -> np.ndarray:
-    """The original heap greedy (numpy bookkeeping), kept as the reference for _greedy_pick."""
+    """The original heap greedy (numpy bookkeeping), kept as the reference for greedy_pick."""
     import heapq
 
     n, m = w.shape
@@ -445,31 +484,31 @@ def test_greedy_pick_equals_heap_reference():
         n = int(rng.integers(2, 50))
         m = int(rng.integers(1, min(n, 8) + 1))
         w = [rng.random((n, m)), np.round(rng.random((n, m)) * 3), np.ones((n, m))][k % 3]
-        order, _ = A._prefix_sums(w)
-        assert (A._greedy_pick(w, order) == _heap_greedy_reference(w, order)).all()
+        order, _ = prefix_sums(w)
+        assert (greedy_pick(w, order) == _heap_greedy_reference(w, order)).all()
 
 
 @pytest.mark.parametrize("name,w", SMALL, ids=[s[0] for s in SMALL])
 def test_lp_newton_and_split_bounds_valid(name, w):
     opt, _ = brute_force(w)
     n = w.shape[0]
-    b, lam, tp = A._lp_newton(np.ascontiguousarray(w.T), 0.0)
+    b, lam, tp = lp_newton(np.ascontiguousarray(w.T), 0.0)
     assert lam.shape == (w.shape[1],) and lam.sum() == pytest.approx(1.0)
     assert b >= opt * (1 - 1e-12)
     if w.max(0).min() > 0:
         assert b == pytest.approx(A.lagrangian_bound(w, lam), rel=1e-12)
         assert tp.shape == (n,)
-    _, pref = A._prefix_sums(w)
+    _, pref = prefix_sums(w)
     hi = A.count_bound(w)
     for wt in (None, np.ascontiguousarray(w.T)):
-        sb = A._split_bound(w, pref, lam, 0.5 * opt, max(hi, opt), wt=wt)
+        sb = split_bound(w, pref, lam, 0.5 * opt, max(hi, opt), wt=wt)
         assert sb >= opt * (1 - 1e-12)
 
 
 @pytest.mark.parametrize("seed", [0, 3])
 def test_paper_10000_elements_reach_1e3(seed):
     """N = 10,000, M = 16 (the bench's instances): the 1e-3 gap is certified (LP bound from
-    _lp_newton, split bound), the objective is the assignment's and the bound holds it."""
+    lp_newton, split bound), the objective is the assignment's and the bound holds it."""
     import sys
     from pathlib import Path
 
@@ -489,11 +528,14 @@ def test_fast_unchecked_equals_solve_fast():
     """The simulator's entry (no value checks on channel weights) returns what solve() does,
     and still explains a bad shape."""
     g = torch.Generator().manual_seed(0)
-    for w in (torch.rand(64, 25, 4, generator=g), torch.rand(9, 3, generator=g, dtype=torch.float64),
-              torch.rand(1, 12, 3, generator=g).expand(5, 12, 3)):
-        a, b = A._solve_fast_unchecked(w), A.solve(w, "fast")
+    for w in (
+        torch.rand(64, 25, 4, generator=g),
+        torch.rand(9, 3, generator=g, dtype=torch.float64),
+        torch.rand(1, 12, 3, generator=g).expand(5, 12, 3),
+    ):
+        a, b = solve_fast_unchecked(w), A.solve(w, "fast")
         assert torch.equal(a.train_of, b.train_of)
         torch.testing.assert_close(a.served, b.served, rtol=0, atol=0)
         torch.testing.assert_close(a.bound, b.bound, rtol=0, atol=0)
     with pytest.raises(ValueError, match="more trains than elements"):
-        A._solve_fast_unchecked(torch.rand(3, 5))
+        solve_fast_unchecked(torch.rand(3, 5))

@@ -1,0 +1,178 @@
+"""The ``fast`` method's class-count solution (batched torch): the elements of one IRS are
+one class, whose counts per train follow from the mean weights in closed form; from the
+weights ``[B, N, M]`` or from their product form (one IRS per instance)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from marl_irs.assignment.counts import blocks_to_trains, class_swaps, count_split, fill_class
+from marl_irs.channel import WeightFactors, block_rows
+
+#: ``fast``: consecutive elements whose total weights differ by less than this (relative) are
+#: one class (the elements of one IRS differ by ~1e-3 in the far field; UAVs by far more).
+FAST_CLASS_RTOL = 0.05
+#: ``fast``: at most this many classes per instance (weights with more go to the refinement).
+FAST_MAX_CLASSES = 16
+#: ``fast`` with several classes: at most this many class trades per class and train
+CLASS_SWAP_ROUNDS = 4
+
+
+def bound_finish(bound: Tensor, pos: Tensor, served_min: Tensor, n: int, m: int) -> Tensor:
+    """Inflate a float-computed bound for rounding, 0 where some train has no weight, and never
+    below the objective reached (``served_min``, which is itself valid: it is attained)."""
+    bound = bound * (1.0 + 4.0 * (n + m) * torch.finfo(bound.dtype).eps)
+    bound = torch.where(pos, bound, torch.zeros_like(bound))
+    return torch.maximum(bound, served_min)
+
+
+def _extremes_over_elements(w: Tensor) -> tuple[Tensor, Tensor]:
+    """``(w.amax(1), w.amin(1))`` for ``[B, N, M]``: by pairwise halving on large inputs (a
+    reduction over the middle dimension is several times slower on CPU than elementwise ops)."""
+    if w.numel() < 1 << 16:
+        return w.amax(1), w.amin(1)
+    out = []
+    for op in (torch.maximum, torch.minimum):
+        x = w
+        while x.shape[1] > 1:
+            h = x.shape[1] // 2
+            y = op(x[:, :h], x[:, h : 2 * h])
+            x = torch.cat([y, x[:, 2 * h :]], 1) if x.shape[1] % 2 else y
+        out.append(x[:, 0])
+    return out[0], out[1]
+
+
+def _one_class(hmax: Tensor, hmin: Tensor) -> Tensor:
+    """``[B]``: every train's weights over an instance's elements (maxima and minima ``[B, M]``)
+    lie within ``FAST_CLASS_RTOL`` of each other, so its elements are one class."""
+    return (hmax <= hmin * (1.0 + FAST_CLASS_RTOL)).all(-1)
+
+
+def fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """The class-count solution for ``w = [B, N, M]``, with no loop over elements.
+
+    The elements of one IRS carry nearly identical weight vectors (far field). An instance
+    whose weights for every train lie within ``FAST_CLASS_RTOL`` (relative) of each other is
+    one class; otherwise consecutive elements whose totals ``sum_m w[n, m]`` differ by less
+    than that form a class (one per UAV in the simulator's element order; at most
+    ``FAST_MAX_CLASSES``, the rest merged into the last). Class by class, the counts per
+    train maximise the worst train with the class's mean weights (:func:`fill_class`, exact
+    for one class of identical elements), and each class's counts become contiguous index
+    blocks (:func:`blocks_to_trains`).
+
+    Returns ``train_of [B, N]``, objective ``[B]``, a valid bound ``[B]`` (counting bound on
+    the per-train maxima, ``min_m sum_n w``), served ``[B, M]`` and whether each instance is
+    one class ``[B]``. The gap is within the spread of the weights inside a class, so it is
+    small exactly where the class model holds; :func:`.refine.fast_refine` refines the other
+    instances.
+    """
+    b, n, m = w.shape
+    dt, dev = w.dtype, w.device
+    tiny = torch.finfo(dt).tiny
+    hmax, hmin = _extremes_over_elements(w)
+    one_class = _one_class(hmax, hmin)  # every element alike: one IRS
+    g = 1
+    if not bool(one_class.all()):
+        rs = (w.reshape(b * n, m) @ torch.ones(m, 1, dtype=dt, device=dev)).view(b, n)  # sum_m w
+        jump = (rs[:, 1:] - rs[:, :-1]).abs() > FAST_CLASS_RTOL * torch.maximum(
+            rs[:, 1:], rs[:, :-1]
+        )
+        seg = torch.zeros(b, n, dtype=torch.long, device=dev)
+        seg[:, 1:] = jump.cumsum(-1).clamp_max(FAST_MAX_CLASSES - 1)
+        seg[one_class] = 0
+        g = int(seg[:, -1].max()) + 1
+    if g == 1:
+        csum = w.sum(1).unsqueeze(1)  # [B, 1, M]
+        ccnt = torch.full((b, 1), float(n), dtype=dt, device=dev)
+    else:
+        csum = torch.zeros(b, g, m, dtype=dt, device=dev).scatter_add_(
+            1, seg.unsqueeze(-1).expand(b, n, m), w
+        )
+        ccnt = torch.zeros(b, g, dtype=dt, device=dev).scatter_add_(
+            1, seg, torch.ones(b, n, dtype=dt, device=dev)
+        )
+    hmean = (csum / ccnt.clamp_min(1.0).unsqueeze(-1)).clamp_min(tiny)
+    acc = torch.zeros(b, m, dtype=dt, device=dev)
+    ks = []
+    for j in range(g):
+        k = fill_class(acc, hmean[:, j], ccnt[:, j])
+        acc = acc + k * hmean[:, j]
+        ks.append(k)
+    kk = torch.stack(ks, 1)  # [B, G, M], each class's row sums to its size
+    if g > 1:
+        kk = class_swaps(kk, hmean, CLASS_SWAP_ROUNDS * g * m)
+    kk = kk.long()
+    t = blocks_to_trains(kk, n)
+    own = w.gather(2, t.unsqueeze(-1)).squeeze(-1)
+    served = torch.zeros(b, m, dtype=dt, device=dev).scatter_add_(1, t, own)
+    zmin = served.amin(-1)
+    pos = (hmax > 0).all(-1)
+    hs = torch.where(hmax > 0, hmax, torch.ones_like(hmax))
+    cnt = (count_split(hs, n) * hs).amin(-1)
+    tot = csum.sum(1).amin(-1)
+    bound = bound_finish(torch.minimum(cnt, tot), pos, zmin, n, m)
+    return t, zmin, bound, served, one_class
+
+
+def _unblock(x: Tensor, rows: int) -> Tensor:
+    """``[Kb, M, Kc] -> [rows, M]``: the channel's rows-innermost blocks back to rows."""
+    kb, m, kc = x.shape
+    return x.movedim(-1, 1).reshape(kb * kc, m)[:rows]
+
+
+def fast_factored(f: WeightFactors) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """``fast`` for instances of one IRS each (one UAV) from the weights' product form
+    ``w = x * head`` (:func:`marl_irs.channel.additive_weight_factors`), without forming
+    ``[K, N, M]``: what :func:`fast_counts` computes for a one-class instance.
+
+    The class test is :func:`fast_counts`'s, skipped where the channel's deviation bound
+    certifies it (``max/min <= e^(2 dev)``; the paper's geometry always), else computed on
+    ``fl(x_max * head)`` and ``fl(x_min * head)``, which equal the extremes of the multiplied-out
+    weights since rounding is monotone. The mean weights ``head * sum_n x / N`` give the
+    counts (:func:`count_split`), realised as the same contiguous blocks
+    (:func:`blocks_to_trains`). A train's served weight is ``head`` times the sum of ``x``
+    over its block, the difference of two prefix sums: within a row of the array by one small
+    matmul with a triangular matrix, across rows in float64.
+
+    Returns ``train_of [K, N]``, served ``[K, M]`` (the same as the multiplied-out weights' to
+    float rounding), the counts per train ``[K, M]`` (float, integral) and whether each
+    instance is one class ``[K]``; the others must be solved
+    on the weights themselves (:func:`solve_fast_unchecked`).
+    """
+    x, head, dev, rows = f
+    kb, nx, ny, m, kc = x.shape
+    n = nx * ny
+    dt, device = x.dtype, x.device
+    f64 = torch.float32 if device.type == "mps" else torch.float64  # as the channel's small part
+    certain = 2.0 * dev.amax(-1) <= math.log1p(FAST_CLASS_RTOL) - 1e-4  # rounding of x: ~1e-6
+    if bool(certain.all()):
+        one_class = certain
+    else:
+        xv = x.view(kb, n, m, kc)
+        hmax = _unblock((xv.amax(1) * head.view(kb, m, kc)), rows)
+        hmin = _unblock((xv.amin(1) * head.view(kb, m, kc)), rows)
+        one_class = _one_class(hmax, hmin)
+    tri = torch.ones(ny, ny, dtype=dt, device=device).tril_()
+    # inclusive prefix sums along each row of the array: cinc[.., i, j, ..] = sum_{j' <= j} x
+    cinc = torch.matmul(tri, x.view(kb * nx, ny, m * kc)).view(kb, n, m, kc)
+    row_sum = cinc.view(kb, nx, ny, m, kc)[:, :, -1].to(f64)  # [Kb, Nx, M, Kc]
+    row_cum = row_sum.cumsum(1)
+    before = row_cum - row_sum  # sum of the rows before row i
+    h64 = head.view(kb, m, kc).to(f64)
+    hmean = _unblock(row_cum[:, -1] * h64 / n, rows).to(dt).clamp_min(torch.finfo(dt).tiny)
+    k = count_split(hmean, n)  # [K, M]
+    train_of = blocks_to_trains(k.long().unsqueeze(1), n)
+    # served_m = head_m (P_m(end_m) - P_m(start_m)), P_m(p) = sum_{n < p} x[n, m]
+    kl = block_rows(k, kc).contiguous()  # [Kb, M, Kc]
+    end = kl.cumsum(1)
+    pts = torch.stack([end - kl, end], 1)  # [Kb, 2, M, Kc]: each train's block [start, end)
+    last = (pts - 1.0).clamp_min(0.0).long()  # the block's last element before the point
+    pref = before.gather(1, torch.div(last, ny, rounding_mode="floor")) + cinc.gather(1, last).to(
+        f64
+    )
+    pref = torch.where(pts > 0, pref, torch.zeros_like(pref))
+    served = _unblock((pref[:, 1] - pref[:, 0]) * h64, rows).to(dt)
+    return train_of, served, k, one_class

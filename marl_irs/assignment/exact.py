@@ -1,0 +1,205 @@
+"""The proof-producing ``exact`` method: bounds, primal heuristics and CP-SAT driven until
+the objective meets the bound (or ``rel_gap`` / the time limit stops it)."""
+
+from __future__ import annotations
+
+import time
+import warnings
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from marl_irs.assignment.base import (
+    BOUND_SLACK,
+    OPT_RTOL,
+    Assignment,
+    AssignmentNotProvenWarning,
+    AssignmentTimeLimitWarning,
+    served_by_train,
+)
+from marl_irs.assignment.bounds import (
+    count_bound_from_prefix,
+    lp_bound,
+    lp_newton,
+    prefix_sums,
+    split_bound,
+)
+from marl_irs.assignment.cpsat import solve_cpsat
+from marl_irs.assignment.heuristics import greedy_pick, local_search, realize_counts
+from marl_irs.assignment.refine import fast_batched, fast_price
+
+#: CP-SAT is used on at most this many element-train pairs (after merging identical rows).
+CPSAT_MAX_PAIRS = 2_000
+#: ``exact``: from this many elements on, the LP bound comes from :func:`lp_newton` (smoothed
+#: trust-region Newton on the dual) instead of the subgradient steps of :func:`lp_bound`.
+LP_NEWTON_MIN_N = 2_000
+
+
+def _solve_exact_one(
+    w: np.ndarray, rel_gap: float, time_limit_s: float, seed: int | None
+) -> tuple[np.ndarray, float, float, str, dict]:
+    t_start = time.perf_counter()
+    deadline = t_start + time_limit_s
+    n, m = w.shape
+    info: dict = {}
+    if m == 1:
+        t = np.zeros(n, dtype=np.int64)
+        z = float(w[:, 0].sum())
+        return t, z, z, "optimal", {"stage": "trivial"}
+    tol = max(rel_gap, OPT_RTOL)
+    order, pref = prefix_sums(w)
+    zc, need = count_bound_from_prefix(pref, n)
+    ub = zc * (1.0 + BOUND_SLACK)
+    info["count_bound"] = ub
+    # primal 1: realise the counting bound's counts
+    t = realize_counts(w, order, pref, zc, need)
+    served = served_by_train(w, t)
+    lb = float(served.min())
+    if lb < ub * (1.0 - tol):
+        t2 = greedy_pick(w, order)
+        s2 = served_by_train(w, t2)
+        if s2.min() > lb:
+            t, served, lb = t2, s2, float(s2.min())
+    stage = "bounds"
+    if (
+        lb < ub * (1.0 - tol) and n <= 2000
+    ):  # a short local search first: it closes most IRS instances
+        t = local_search(w, t, ub * (1.0 - tol), deadline, max_iter=20 * m)
+        served = served_by_train(w, t)
+        lb = float(served.min())
+        stage = "local_search"
+    if lb < ub * (1.0 - tol):
+        wt = np.ascontiguousarray(w.T)
+        if n >= LP_NEWTON_MIN_N:
+            lpb, lam, t_price = lp_newton(wt, lb / (1.0 - tol))
+        else:
+            lpb, lam, t_price = lp_bound(w, served, lb / (1.0 - tol))
+        info["lp_bound"] = lpb
+        ub = min(ub, lpb)
+        if lb < ub * (1.0 - tol):
+            # bisection to a tenth of the requested gap (1e-13 for proofs)
+            ub = min(ub, split_bound(w, pref, lam, lb, ub, rtol=max(0.1 * rel_gap, 1e-13), wt=wt))
+            info["split_bound"] = ub
+        starts = [] if t_price is None else [t_price]
+        if lb < ub * (1.0 - tol) and n <= 2000:  # warm start from the batched heuristic
+            with torch.no_grad():
+                wt = torch.from_numpy(w).unsqueeze(-1)  # [N, M, 1]
+                tf, _, _ = fast_batched(wt, 4 * m, start=fast_price(wt)[0])
+            starts.append(tf[:, 0].numpy())
+        for ts in starts:
+            ss = served_by_train(w, ts)
+            if ss.min() > lb:
+                t, served, lb = ts, ss, float(ss.min())
+    if lb < ub * (1.0 - tol):
+        t = local_search(w, t, ub * (1.0 - tol), deadline)
+        served = served_by_train(w, t)
+        lb = float(served.min())
+        stage = "local_search"
+    if lb < ub * (1.0 - tol) and time.perf_counter() < deadline:
+        n_rows = np.unique(np.minimum(w, ub), axis=0).shape[0]
+        if n_rows * m <= CPSAT_MAX_PAIRS and ub > 0:
+            tc, bc, st = solve_cpsat(w, t, lb, ub, rel_gap, deadline, seed)
+            info["cpsat_status"] = st
+            stage = "cpsat"
+            if tc is not None:
+                zc2 = float(served_by_train(w, tc).min())
+                if zc2 > lb:
+                    t, lb = tc, zc2
+                ub = min(ub, bc)
+    ub = max(ub, lb)
+    info["stage"] = stage
+    if lb >= ub * (1.0 - OPT_RTOL):
+        status = "optimal"
+    elif lb >= ub * (1.0 - rel_gap):
+        status = "gap"
+    elif time.perf_counter() >= deadline or info.get("cpsat_status") in (
+        "FEASIBLE",
+        "UNKNOWN",
+        "SKIPPED",
+    ):
+        status = "time_limit"  # CP-SAT got all the remaining time
+    else:
+        status = "incomplete"  # every stage ran to its end (too large for CP-SAT)
+    return t, lb, ub, status, info
+
+
+_STATUS_RANK = {
+    "optimal": 0,
+    "gap": 1,
+    "heuristic": 2,
+    "fixed": 2,
+    "incomplete": 3,
+    "time_limit": 4,
+}
+
+
+def _to_numpy64(w: Any) -> np.ndarray:
+    return (
+        w.detach().cpu().double().numpy()
+        if isinstance(w, Tensor)
+        else np.asarray(w, dtype=np.float64)
+    )
+
+
+def solve_exact(w, is_torch, batched, rel_gap, limit, seed, t0) -> Assignment:
+    """``solve(w, "exact")`` on checked weights, instance by instance (``limit`` seconds each),
+    warning where an instance stopped before ``rel_gap`` was proven."""
+    w64 = _to_numpy64(w)
+    ws = w64 if batched else w64[None]
+    bsz, n, m = ws.shape
+    ts = np.empty((bsz, n), dtype=np.int64)
+    obj = np.empty(bsz)
+    bnd = np.empty(bsz)
+    statuses, infos = [], []
+    for i in range(bsz):
+        t, lb, ub, st, info = _solve_exact_one(ws[i], rel_gap, limit, seed)
+        ts[i], obj[i], bnd[i] = t, lb, ub
+        statuses.append(st)
+        infos.append(info)
+    served = np.stack([served_by_train(ws[i], ts[i]) for i in range(bsz)])
+    opt = obj >= bnd * (1.0 - OPT_RTOL)
+    status = max(statuses, key=_STATUS_RANK.__getitem__)
+    if "time_limit" in statuses:
+        k = statuses.count("time_limit")
+        warnings.warn(
+            f"assignment.solve(method='exact'): time limit {limit:g} s reached on {k} of {bsz} "
+            f"instance(s) before rel_gap={rel_gap:g} was proven; returning the best assignment "
+            "found with optimal=False and its bound",
+            AssignmentTimeLimitWarning,
+            stacklevel=3,
+        )
+    elif "incomplete" in statuses:
+        k = statuses.count("incomplete")
+        warnings.warn(
+            f"assignment.solve(method='exact'): rel_gap={rel_gap:g} not proven on {k} of {bsz} "
+            "instance(s) (too large for the CP-SAT stage); returning the best assignment found "
+            "with optimal=False and its bound (see .gap)",
+            AssignmentNotProvenWarning,
+            stacklevel=3,
+        )
+    wall = time.perf_counter() - t0
+    info = infos[0] if not batched else {"instances": infos}
+    return _pack(ts, obj, bnd, opt, served, wall, "exact", status, info, w, is_torch, batched)
+
+
+def _pack(
+    ts, obj, bnd, opt, served, wall, method, status, info, w, is_torch, batched
+) -> Assignment:
+    if is_torch:
+        dev, dt = w.device, w.dtype
+        ts_, obj_, bnd_ = (
+            torch.from_numpy(ts).to(dev),
+            torch.from_numpy(obj).to(dev, dt),
+            torch.from_numpy(bnd).to(dev, dt),
+        )
+        opt_, served_ = torch.from_numpy(opt).to(dev), torch.from_numpy(served).to(dev, dt)
+        if not batched:
+            ts_, obj_, bnd_, opt_, served_ = ts_[0], obj_[0], bnd_[0], opt_[0], served_[0]
+        return Assignment(ts_, obj_, bnd_, opt_, wall, method, status, served_, info)
+    if not batched:
+        return Assignment(
+            ts[0], float(obj[0]), float(bnd[0]), bool(opt[0]), wall, method, status, served[0], info
+        )
+    return Assignment(ts, obj, bnd, opt, wall, method, status, served, info)
