@@ -29,7 +29,6 @@ from marl_irs.sim import Simulator
 SMALL = ChannelParams(nx=2, ny=2)
 
 
-
 def test_dp_on_a_hand_made_table():
     # a line of 3 cells, moves -1/0/+1; rewards favour going right then back
     nb = torch.tensor([[-1, 0, 1], [0, 1, 2], [1, 2, -1]])
@@ -45,8 +44,13 @@ def test_dp_on_a_hand_made_table():
 def test_oracle_matches_exhaustive_search_on_tiny_grid():
     """Every grid path of 4 slots simulated in one batched Simulator: the best return equals the
     DP value, and the DP trajectory replays to it."""
-    cfg = EnvConfig(n_train=2, channel=SMALL, horizon=4, area_m=(480.0, 620.0, 200.0, 300.0),
-                    uav=UAVConfig(start_m=((550.0, 250.0, 100.0),)))
+    cfg = EnvConfig(
+        n_train=2,
+        channel=SMALL,
+        horizon=4,
+        area_m=(480.0, 620.0, 200.0, 300.0),
+        uav=UAVConfig(start_m=((550.0, 250.0, 100.0),)),
+    )
     grid_kw = {"xy_step_m": 27.5, "z_levels": (100.0, 150.0)}
     sim = Simulator(cfg, 1, seed=0)
     plan = plan_oracle(sim, 0, grid_kw=grid_kw)
@@ -71,18 +75,28 @@ def test_oracle_matches_exhaustive_search_on_tiny_grid():
     # replay of the plan in the environment gives the DP value
     res = rollout(sim, OracleController(grid_kw=grid_kw))
     assert float(res.objective[0]) == pytest.approx(plan.value, rel=1e-5)
-    assert float(res.episode_return[0]) * sim.reward_scale_bps == pytest.approx(plan.value, rel=1e-5)
+    assert float(res.episode_return[0]) * sim.reward_scale_bps == pytest.approx(
+        plan.value, rel=1e-5
+    )
 
 
 def test_multi_uav_coordinate_ascent():
-    cfg = EnvConfig(n_uav=2, n_train=3, channel=SMALL, horizon=10, area_m=(350.0, 750.0, 50.0, 350.0),
-                    uav=UAVConfig(separation="penalty", min_separation_m=30.0))
+    cfg = EnvConfig(
+        n_uav=2,
+        n_train=3,
+        channel=SMALL,
+        horizon=10,
+        area_m=(350.0, 750.0, 50.0, 350.0),
+        uav=UAVConfig(separation="penalty", min_separation_m=30.0),
+    )
     sim = Simulator(cfg, 1, seed=0)
     grid_kw = {"xy_step_m": 55.0, "z_step_m": 50.0}
     plan = plan_oracle(sim, 0, grid_kw=grid_kw, rounds=3)
     assert all(b >= a for a, b in itertools.pairwise(plan.history))  # ascent never decreases
     res_o = rollout(sim, OracleController(grid_kw=grid_kw, rounds=3))
-    assert float(res_o.episode_return[0]) * sim.reward_scale_bps == pytest.approx(plan.value, rel=1e-5)
+    assert float(res_o.episode_return[0]) * sim.reward_scale_bps == pytest.approx(
+        plan.value, rel=1e-5
+    )
     res_s = rollout(sim, StaticController())
     assert float(res_o.objective[0]) > float(res_s.objective[0])
     # the oracle keeps the UAVs apart (no separation penalty was paid)
@@ -98,17 +112,26 @@ def test_static_and_fixed_altitude():
     v = sim.trains.vertices[0, 0].double().numpy()
     q = sim.bs[0].double().numpy()
     best = min(
-        (np.linalg.norm((a + np.clip(np.dot(q - a, b - a) / np.dot(b - a, b - a), 0, 1) * (b - a) - q)[:2]),
-         tuple(a + np.clip(np.dot(q - a, b - a) / np.dot(b - a, b - a), 0, 1) * (b - a)))
-        for a, b in zip(v[:-1], v[1:]) if np.dot(b - a, b - a) > 0
+        (
+            np.linalg.norm(
+                (a + np.clip(np.dot(q - a, b - a) / np.dot(b - a, b - a), 0, 1) * (b - a) - q)[:2]
+            ),
+            tuple(a + np.clip(np.dot(q - a, b - a) / np.dot(b - a, b - a), 0, 1) * (b - a)),
+        )
+        for a, b in zip(v[:-1], v[1:])
+        if np.dot(b - a, b - a) > 0
     )[1]
-    np.testing.assert_allclose(su[0, 0, :2].double().numpy(), 0.5 * (q[:2] + np.array(best[:2])), atol=0.05)
+    np.testing.assert_allclose(
+        su[0, 0, :2].double().numpy(), 0.5 * (q[:2] + np.array(best[:2])), atol=0.05
+    )
     assert float(su[0, 0, 2]) == 100.0
     res = rollout(sim, StaticController(), reset=False)
     # flies there at full speed, then hovers
     torch.testing.assert_close(res.positions[-1, :, 0], su[:, 0], atol=1e-2, rtol=0)
     step = cfg.uav.v_max_mps * cfg.dt_s
-    assert float(torch.linalg.vector_norm(res.positions[1:] - res.positions[:-1], dim=-1).max()) <= step * (1 + 1e-6)
+    assert float(
+        torch.linalg.vector_norm(res.positions[1:] - res.positions[:-1], dim=-1).max()
+    ) <= step * (1 + 1e-6)
     # fixed altitude 200 m from 100 m (paper layout): 2 slots of climbing, then 200 m throughout
     cfg = EnvConfig(channel=SMALL, horizon=8)
     sim = Simulator(cfg, 1)
@@ -128,8 +151,12 @@ def test_controllers_on_every_front_end():
         torch.testing.assert_close(res.min_rate, ref.min_rate, rtol=1e-5, atol=0)
     env = IRSUAVBatchedEnv(1, **kw)
     td = env.rollout(6, ControllerPolicy(GreedyController(), env))
-    torch.testing.assert_close(td["next", "min_rate"][0, :, 0].double(), ref.min_rate[:, 0], rtol=1e-5, atol=0)
-    assert float(ref.objective[0]) > float(rollout(Simulator(IRSUAVParallelEnv(**kw).cfg, 1), StaticController()).objective[0])
+    torch.testing.assert_close(
+        td["next", "min_rate"][0, :, 0].double(), ref.min_rate[:, 0], rtol=1e-5, atol=0
+    )
+    assert float(ref.objective[0]) > float(
+        rollout(Simulator(IRSUAVParallelEnv(**kw).cfg, 1), StaticController()).objective[0]
+    )
 
 
 @pytest.mark.slow
