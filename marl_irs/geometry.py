@@ -25,6 +25,13 @@ from marl_irs.config import ChannelParams
 # ----------------------------------------------------------------------------------------
 # IRS elements
 # ----------------------------------------------------------------------------------------
+def axis_offsets(
+    n: int, spacing_m: float, dtype: torch.dtype, device: torch.device | str | None = None
+) -> Tensor:
+    """Offsets ``[n]`` of the elements along one array axis: ``(i - (n-1)/2) * spacing_m``."""
+    return (torch.arange(n, dtype=dtype, device=device) - (n - 1) / 2.0) * spacing_m
+
+
 def element_offsets(
     params: ChannelParams | None = None,
     dtype: torch.dtype = torch.float32,
@@ -36,10 +43,12 @@ def element_offsets(
     ``n = i * Ny + j``.
     """
     p = params or ChannelParams()
-    i = torch.arange(p.nx, dtype=dtype, device=device) - (p.nx - 1) / 2.0
-    j = torch.arange(p.ny, dtype=dtype, device=device) - (p.ny - 1) / 2.0
-    gi, gj = torch.meshgrid(i * p.dx_m, j * p.dy_m, indexing="ij")
-    return torch.stack([gi.reshape(-1), gj.reshape(-1), torch.zeros(p.n_elements, dtype=dtype, device=device)], -1)
+    ox = axis_offsets(p.nx, p.dx_m, dtype, device)
+    oy = axis_offsets(p.ny, p.dy_m, dtype, device)
+    gi, gj = torch.meshgrid(ox, oy, indexing="ij")
+    return torch.stack(
+        [gi.reshape(-1), gj.reshape(-1), torch.zeros(p.n_elements, dtype=dtype, device=device)], -1
+    )
 
 
 def element_positions(uavs: Tensor, params: ChannelParams | None = None) -> Tensor:
@@ -54,11 +63,17 @@ def element_positions(uavs: Tensor, params: ChannelParams | None = None) -> Tens
 # ----------------------------------------------------------------------------------------
 def straight_track(start_xy: tuple[float, float], end_xy: tuple[float, float]) -> Tensor:
     """A straight track from ``start_xy`` to ``end_xy`` as a ``[2, 3]`` polyline (z = 0)."""
-    return torch.tensor([[start_xy[0], start_xy[1], 0.0], [end_xy[0], end_xy[1], 0.0]], dtype=torch.float64)
+    return torch.tensor(
+        [[start_xy[0], start_xy[1], 0.0], [end_xy[0], end_xy[1], 0.0]], dtype=torch.float64
+    )
 
 
 def arc_track(
-    center_xy: tuple[float, float], radius_m: float, start_rad: float, end_rad: float, n_vertices: int = 65
+    center_xy: tuple[float, float],
+    radius_m: float,
+    start_rad: float,
+    end_rad: float,
+    n_vertices: int = 65,
 ) -> Tensor:
     """A circular-arc track (``[n_vertices, 3]`` polyline, z = 0) from ``start_rad`` to ``end_rad``.
 
@@ -127,7 +142,14 @@ def track_segments(vertices: Tensor, cum_len: Tensor) -> TrackSegments:
     seg = vertices[..., 1:, :] - a
     seg_len = torch.linalg.vector_norm(seg, dim=-1).clamp_min(1e-9)
     tangent = seg / seg_len.unsqueeze(-1)
-    return TrackSegments(a.contiguous(), tangent, cum_len[..., :-1].contiguous(), cum_len.contiguous(), first_real, last_real)
+    return TrackSegments(
+        a.contiguous(),
+        tangent,
+        cum_len[..., :-1].contiguous(),
+        cum_len.contiguous(),
+        first_real,
+        last_real,
+    )
 
 
 def point_on_segments(seg: TrackSegments, s_m: Tensor) -> tuple[Tensor, Tensor]:
@@ -179,7 +201,8 @@ class TrainState:
     s_m: Tensor
     v_mps: Tensor
 
-    def _gathered(self) -> tuple[Tensor, Tensor]:
+    def gathered_tracks(self) -> tuple[Tensor, Tensor]:
+        """Each train's own polyline ``[B, M, P, 3]`` and arc lengths ``[B, M, P]``."""
         b, m = self.track_of.shape
         p = self.vertices.shape[-2]
         idx = self.track_of[..., None, None].expand(b, m, p, 3)
@@ -189,22 +212,35 @@ class TrainState:
 
     def positions(self) -> tuple[Tensor, Tensor]:
         """``(positions [B, M, 3], velocities [B, M, 3])`` in metres and m/s."""
-        verts, cl = self._gathered()
+        verts, cl = self.gathered_tracks()
         pos, tan = point_on_track(verts, cl, self.s_m)
         return pos, tan * self.v_mps.unsqueeze(-1)
 
     def advanced(self, dt_s: float) -> TrainState:
         """The state ``dt_s`` seconds later."""
-        return TrainState(self.vertices, self.cum_len, self.track_of, self.s_m + self.v_mps * dt_s, self.v_mps)
-
-    def index(self, mask_or_idx: Tensor) -> TrainState:
         return TrainState(
-            self.vertices[mask_or_idx], self.cum_len[mask_or_idx], self.track_of[mask_or_idx],
-            self.s_m[mask_or_idx], self.v_mps[mask_or_idx],
+            self.vertices, self.cum_len, self.track_of, self.s_m + self.v_mps * dt_s, self.v_mps
         )
 
-    def to(self, dtype: torch.dtype) -> TrainState:
-        return TrainState(self.vertices.to(dtype), self.cum_len.to(dtype), self.track_of, self.s_m.to(dtype), self.v_mps.to(dtype))
+    def index(self, mask_or_idx: Tensor) -> TrainState:
+        """The trains of the scenarios ``mask_or_idx`` (first dimension)."""
+        return TrainState(
+            self.vertices[mask_or_idx],
+            self.cum_len[mask_or_idx],
+            self.track_of[mask_or_idx],
+            self.s_m[mask_or_idx],
+            self.v_mps[mask_or_idx],
+        )
+
+    def to(self, dtype: torch.dtype, device: torch.device | str | None = None) -> TrainState:
+        """The state in ``dtype`` on ``device`` (``track_of`` stays long)."""
+        return TrainState(
+            self.vertices.to(device=device, dtype=dtype),
+            self.cum_len.to(device=device, dtype=dtype),
+            self.track_of.to(device=device),
+            self.s_m.to(device=device, dtype=dtype),
+            self.v_mps.to(device=device, dtype=dtype),
+        )
 
 
 # ----------------------------------------------------------------------------------------

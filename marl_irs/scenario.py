@@ -57,7 +57,11 @@ def track_polyline(track: TrackConfig) -> Tensor:
     if track.kind == "straight":
         return straight_track(tuple(track.start_xy_m), tuple(track.end_xy_m))
     return arc_track(
-        tuple(track.center_xy_m), track.radius_m, math.radians(track.start_deg), math.radians(track.end_deg), TRACK_VERTICES
+        tuple(track.center_xy_m),
+        track.radius_m,
+        math.radians(track.start_deg),
+        math.radians(track.end_deg),
+        TRACK_VERTICES,
     )
 
 
@@ -73,8 +77,14 @@ def default_schedule(cfg: EnvConfig) -> tuple[list[int], list[float], list[int]]
     n_tracks = len(cfg.tracks)
     polys = [track_polyline(t) for t in cfg.tracks]
     tr = cfg.train
-    track = list(tr.track) if tr.track is not None else [m % min(2, n_tracks) for m in range(cfg.n_train)]
-    direction = list(tr.direction) if tr.direction is not None else [1 if k % 2 == 0 else -1 for k in track]
+    track = (
+        list(tr.track)
+        if tr.track is not None
+        else [m % min(2, n_tracks) for m in range(cfg.n_train)]
+    )
+    direction = (
+        list(tr.direction) if tr.direction is not None else [1 if k % 2 == 0 else -1 for k in track]
+    )
     if tr.start_s_m is not None:
         return track, [float(s) for s in tr.start_s_m], direction
     starts = []
@@ -84,7 +94,11 @@ def default_schedule(cfg: EnvConfig) -> tuple[list[int], list[float], list[int]]
         k = track[m]
         j = count[k]
         count[k] += 1
-        target_x = bs_x - 1750.0 + TRAIN_SPACING_M * j if direction[m] > 0 else bs_x + 1750.0 - TRAIN_SPACING_M * j
+        target_x = (
+            bs_x - 1750.0 + TRAIN_SPACING_M * j
+            if direction[m] > 0
+            else bs_x + 1750.0 - TRAIN_SPACING_M * j
+        )
         starts.append(_arc_length_at_x(polys[k], target_x))
     return track, starts, direction
 
@@ -109,7 +123,9 @@ def default_uav_start(cfg: EnvConfig, bs_m: Tensor, first_track: Tensor) -> Tens
     # nearest point on the polyline: search densely along it
     cl = cumulative_length(first_track)
     s = torch.linspace(float(cl[0]), float(cl[-1]), 20001, dtype=torch.float64)
-    pos, _ = point_on_track(first_track.expand(s.shape[0], *first_track.shape), cl.expand(s.shape[0], -1), s)
+    pos, _ = point_on_track(
+        first_track.expand(s.shape[0], *first_track.shape), cl.expand(s.shape[0], -1), s
+    )
     near = pos[torch.linalg.vector_norm(pos[:, :2] - bs_m[:2], dim=-1).argmin()]
     mid = 0.5 * (bs_m[:2] + near[:2])
     z = min(max(100.0, cfg.uav.l_min_m), cfg.uav.l_max_m)
@@ -123,9 +139,13 @@ def default_uav_start(cfg: EnvConfig, bs_m: Tensor, first_track: Tensor) -> Tens
 
 
 def paper_scenario(
-    cfg: EnvConfig, batch: int = 1, dtype: torch.dtype = torch.float32, device: torch.device | str | None = None
+    cfg: EnvConfig,
+    batch: int = 1,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str | None = None,
 ) -> Scenario:
-    """The fixed evaluation scenario of ``cfg`` (its BS, tracks and train schedule) ``batch`` times."""
+    """The fixed evaluation scenario of ``cfg`` (its BS, tracks and train schedule), ``batch``
+    times."""
     polys = [track_polyline(t) for t in cfg.tracks]
     verts = pad_polylines(polys)  # [K, P, 3]
     track, starts, direction = default_schedule(cfg)
@@ -147,12 +167,12 @@ def paper_scenario(
 
 
 def scenario_to(sc: Scenario, dtype: torch.dtype, device: torch.device | str | None) -> Scenario:
-    t = sc.trains
-    trains = TrainState(
-        t.vertices.to(device=device, dtype=dtype), t.cum_len.to(device=device, dtype=dtype),
-        t.track_of.to(device=device), t.s_m.to(device=device, dtype=dtype), t.v_mps.to(device=device, dtype=dtype),
+    """``sc`` in ``dtype`` on ``device``."""
+    return Scenario(
+        sc.bs_m.to(device=device, dtype=dtype),
+        sc.uav_start_m.to(device=device, dtype=dtype),
+        sc.trains.to(dtype, device),
     )
-    return Scenario(sc.bs_m.to(device=device, dtype=dtype), sc.uav_start_m.to(device=device, dtype=dtype), trains)
 
 
 def sample_scenarios(
@@ -178,8 +198,13 @@ def sample_scenarios(
 
     x0, x1, y0, y1 = cfg.area_m
     w, h = x1 - x0, y1 - y0
-    bs = torch.stack([x0 + w * u(batch), y0 + h * u(batch), torch.full((batch,), float(cfg.bs_m[2]), dtype=f64)], -1)
-    centre = torch.stack([x0 + w * (0.25 + 0.5 * u(batch)), y0 + h * (0.25 + 0.5 * u(batch))], -1)  # [B, 2]
+    bs = torch.stack(
+        [x0 + w * u(batch), y0 + h * u(batch), torch.full((batch,), float(cfg.bs_m[2]), dtype=f64)],
+        -1,
+    )
+    centre = torch.stack(
+        [x0 + w * (0.25 + 0.5 * u(batch)), y0 + h * (0.25 + 0.5 * u(batch))], -1
+    )  # [B, 2]
     heading = 2 * math.pi * u(batch)
     curved = u(batch) < 0.5
     radius = 1500.0 + 4500.0 * u(batch)
@@ -197,7 +222,11 @@ def sample_scenarios(
     oy = torch.where(curved[:, None], oy_arc, torch.zeros_like(ox))
     polys = []
     for lane in (0.0, -10.0):
-        xy = centre[:, None, :] + ox[..., None] * tangent[:, None, :] + (oy + lane)[..., None] * normal[:, None, :]
+        xy = (
+            centre[:, None, :]
+            + ox[..., None] * tangent[:, None, :]
+            + (oy + lane)[..., None] * normal[:, None, :]
+        )
         polys.append(torch.cat([xy, torch.zeros(batch, TRACK_VERTICES, 1, dtype=f64)], -1))
     verts = torch.stack(polys, 1)  # [B, 2, P, 3]
     cl = cumulative_length(verts)
@@ -212,7 +241,12 @@ def sample_scenarios(
     trains = TrainState(verts, cl, track_of, s0, direction * cfg.train.speed_mps)
     lo, hi = cfg.uav.l_min_m, cfg.uav.l_max_m
     uav = torch.stack(
-        [x0 + w * u(batch, cfg.n_uav), y0 + h * u(batch, cfg.n_uav), lo + (hi - lo) * u(batch, cfg.n_uav)], -1
+        [
+            x0 + w * u(batch, cfg.n_uav),
+            y0 + h * u(batch, cfg.n_uav),
+            lo + (hi - lo) * u(batch, cfg.n_uav),
+        ],
+        -1,
     )
     return scenario_to(Scenario(bs, uav, trains), dtype, device)
 

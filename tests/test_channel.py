@@ -68,12 +68,23 @@ def ref_snr(bs, uavs, trains, p: ChannelParams) -> np.ndarray:
                 f = (max(cos_b, 0.0) ** q) * (max(cos_t, 0.0) ** q)
                 if p.pathloss == "tang":
                     gain = (
-                        10 ** (p.gain_tx_dbi / 10) * 10 ** (p.gain_rx_dbi / 10) * numeric_pattern_gain(q)
-                        * p.dx_m * p.dy_m * p.wavelength_m**2 * p.alpha**2
+                        10 ** (p.gain_tx_dbi / 10)
+                        * 10 ** (p.gain_rx_dbi / 10)
+                        * numeric_pattern_gain(q)
+                        * p.dx_m
+                        * p.dy_m
+                        * p.wavelength_m**2
+                        * p.alpha**2
                         / (64 * math.pi**3 * d_b**2 * d_t**2)
                     )
                 else:
-                    gain = p.alpha**2 * rho0 * (d_b / p.d0_m) ** (-p.delta_bu) * rho0 * (d_t / p.d0_m) ** (-p.delta_ut)
+                    gain = (
+                        p.alpha**2
+                        * rho0
+                        * (d_b / p.d0_m) ** (-p.delta_bu)
+                        * rho0
+                        * (d_t / p.d0_m) ** (-p.delta_ut)
+                    )
                 out[u * len(off) + k, m] = p_w * f * gain / s2_w
     return out
 
@@ -102,19 +113,32 @@ def rounded(x, dtype) -> np.ndarray:
 
 def random_geometries(rng: np.random.Generator, b: int, u: int, m: int):
     bs = np.stack([rng.uniform(0, 1100, b), rng.uniform(0, 700, b), rng.uniform(0, 30, b)], -1)
-    uav = np.stack([rng.uniform(0, 1100, (b, u)), rng.uniform(0, 700, (b, u)), rng.uniform(50, 350, (b, u))], -1)
-    tr = np.stack([rng.uniform(-2000, 3000, (b, m)), rng.uniform(-10, 0, (b, m)), np.zeros((b, m))], -1)
+    uav = np.stack(
+        [rng.uniform(0, 1100, (b, u)), rng.uniform(0, 700, (b, u)), rng.uniform(50, 350, (b, u))],
+        -1,
+    )
+    tr = np.stack(
+        [rng.uniform(-2000, 3000, (b, m)), rng.uniform(-10, 0, (b, m)), np.zeros((b, m))], -1
+    )
     return bs, uav, tr
 
 
 # hand-picked geometries (bs, uavs, trains): the paper's SU position, a UAV over the track, a
 # UAV far out, a low UAV at grazing angles, two UAVs on either side of the BS
 GEOMETRIES = [
-    ((550, 350, 0), [(550, 175, 100)], [(-1200, 0, 0), (2300, -10, 0), (-800, 0, 0), (1900, -10, 0)]),
+    (
+        (550, 350, 0),
+        [(550, 175, 100)],
+        [(-1200, 0, 0), (2300, -10, 0), (-800, 0, 0), (1900, -10, 0)],
+    ),
     ((550, 350, 0), [(550, 175, 100)], [(300, 0, 0), (800, -10, 0), (700, 0, 0), (400, -10, 0)]),
     ((550, 350, 0), [(420, 5, 300)], [(400, 0, 0), (450, -10, 0), (-300, 0, 0)]),
     ((0, 0, 0), [(1000, 700, 50)], [(3000, -10, 0), (-2000, 0, 0)]),
-    ((550, 350, 10), [(300, 200, 100), (800, 200, 100)], [(0, 0, 0), (550, 0, 0), (1100, -10, 0), (600, -5, 0)]),
+    (
+        (550, 350, 10),
+        [(300, 200, 100), (800, 200, 100)],
+        [(0, 0, 0), (550, 0, 0), (1100, -10, 0), (600, -5, 0)],
+    ),
 ]
 
 
@@ -144,7 +168,11 @@ def test_element_weights_match_reference_batched(b, u, m, model, dtype):
     rng = np.random.default_rng(b * 100 + u)
     bs, uav, tr = random_geometries(rng, b, u, m)
     p = ChannelParams(nx=6, ny=5, dx_m=0.02)
-    got = element_weights(as_t(bs, dtype), as_t(uav, dtype), as_t(tr, dtype), p, model).double().numpy()
+    got = (
+        element_weights(as_t(bs, dtype), as_t(uav, dtype), as_t(tr, dtype), p, model)
+        .double()
+        .numpy()
+    )
     assert got.shape == (b, u * 30, m)
     bs_r, uav_r, tr_r = rounded(bs, dtype), rounded(uav, dtype), rounded(tr, dtype)
     for k in range(b):
@@ -163,8 +191,12 @@ def test_batched_equals_unbatched_and_broadcasts():
         torch.testing.assert_close(batched[k], single, rtol=1e-12, atol=0)
     # an unbatched BS broadcasts against batched UAVs and trains; extra leading dims work
     shared = element_weights(t(bs[0]), t(uav), t(tr))
-    torch.testing.assert_close(shared[5], element_weights(t(bs[0]), t(uav[5]), t(tr[5])), rtol=1e-12, atol=0)
-    nested = element_weights(t(bs).view(8, 10, 3), t(uav).view(8, 10, 2, 3), t(tr).view(8, 10, 3, 3))
+    torch.testing.assert_close(
+        shared[5], element_weights(t(bs[0]), t(uav[5]), t(tr[5])), rtol=1e-12, atol=0
+    )
+    nested = element_weights(
+        t(bs).view(8, 10, 3), t(uav).view(8, 10, 2, 3), t(tr).view(8, 10, 3, 3)
+    )
     torch.testing.assert_close(nested.reshape(80, 200, 3), batched, rtol=1e-12, atol=0)
 
 
@@ -179,7 +211,12 @@ def test_additive_weight_factors_multiply_out_to_the_weights(u):
     f = additive_weight_factors(t(bs), t(uav), t(tr), p)
     assert f is not None and f.rows == 90 * u
     kb, nx, ny, m, kc = f.x.shape
-    w = (f.x * f.head).movedim(-1, 1).reshape(kb * kc, nx * ny, m)[: f.rows].reshape(90, u * nx * ny, m)
+    w = (
+        (f.x * f.head)
+        .movedim(-1, 1)
+        .reshape(kb * kc, nx * ny, m)[: f.rows]
+        .reshape(90, u * nx * ny, m)
+    )
     assert torch.equal(w, element_weights(t(bs), t(uav), t(tr), p))
     assert additive_weight_factors(t(bs[:10]), t(uav[:10]), t(tr[:10]), p) is None  # < 64 rows
     assert additive_weight_factors(t(bs), t(uav), t(tr), ChannelParams(far_field=True)) is None
@@ -222,7 +259,9 @@ def test_additive_paths_for_growing_snr(power_dbm):
     bs, uav, tr = random_geometries(rng, 80, 1, 4)
     uav[..., 2] = rng.uniform(50, 80, uav.shape[:-1])
     for dtype in DTYPES:
-        got = element_weights(as_t(bs, dtype), as_t(uav, dtype), as_t(tr, dtype), p).double().numpy()
+        got = (
+            element_weights(as_t(bs, dtype), as_t(uav, dtype), as_t(tr, dtype), p).double().numpy()
+        )
         bs_r, uav_r, tr_r = rounded(bs, dtype), rounded(uav, dtype), rounded(tr, dtype)
         for k in (0, 41, 79):
             want = ref_rate(ref_snr(bs_r[k], uav_r[k], tr_r[k], p))
@@ -232,7 +271,9 @@ def test_additive_paths_for_growing_snr(power_dbm):
 def test_float32_agrees_with_float64_at_scale():
     rng = np.random.default_rng(3)
     bs, uav, tr = random_geometries(rng, 300, 1, 4)
-    w32 = element_weights(as_t(bs, torch.float32), as_t(uav, torch.float32), as_t(tr, torch.float32))
+    w32 = element_weights(
+        as_t(bs, torch.float32), as_t(uav, torch.float32), as_t(tr, torch.float32)
+    )
     w64 = element_weights(*(as_t(x, torch.float32).double() for x in (bs, uav, tr)))
     rel = (w32.double() / w64 - 1).abs().max().item()
     assert rel < 2e-6, rel
@@ -243,10 +284,13 @@ def test_float32_agrees_with_float64_at_scale():
 def test_gradients_wrt_uav_positions_are_finite_and_correct(model, far_field):
     p = ChannelParams(far_field=far_field)
     bs = torch.tensor([550.0, 350.0, 0.0], dtype=torch.float64)
-    trains = torch.tensor([[300.0, 0, 0], [800, -10, 0], [550, 175, 0], [550, 175, 100]], dtype=torch.float64)
+    trains = torch.tensor(
+        [[300.0, 0, 0], [800, -10, 0], [550, 175, 0], [550, 175, 100]], dtype=torch.float64
+    )
     # normal UAV, one straight above a train, one straight above the BS, one in a train's plane
     uavs = torch.tensor(
-        [[[550.0, 175, 100]], [[550.0, 175, 60]], [[550.0, 350, 80]], [[300.0, 0, 100]]], dtype=torch.float64
+        [[[550.0, 175, 100]], [[550.0, 175, 60]], [[550.0, 350, 80]], [[300.0, 0, 100]]],
+        dtype=torch.float64,
     )
     uavs.requires_grad_(True)
     w = element_weights(bs, uavs, trains, p, model)
@@ -263,7 +307,10 @@ def test_gradients_wrt_uav_positions_are_finite_and_correct(model, far_field):
     for axis in range(3):
         e = torch.zeros_like(x0)
         e[..., axis] = h
-        num = (element_weights(bs, x0 + e, trains, p, model).sum() - element_weights(bs, x0 - e, trains, p, model).sum()) / (2 * h)
+        num = (
+            element_weights(bs, x0 + e, trains, p, model).sum()
+            - element_weights(bs, x0 - e, trains, p, model).sum()
+        ) / (2 * h)
         np.testing.assert_allclose(uavs.grad[0, 0, axis].item() / scale, num.item(), rtol=1e-5)
 
 
@@ -338,14 +385,22 @@ def test_float32_tiny_gains_do_not_underflow(model):
     # * d_b^-2.6 * d_t^-2.8 (in watts) underflows to 0, the log-domain computation does not
     bs, uavs, trains = (0, 0, 0), [(40000, 0, 50)], [(80000, 0, 0)]
     p = ChannelParams()
-    g = ref_snr(rounded(bs, torch.float32), rounded(uavs, torch.float32), rounded(trains, torch.float32), p)
+    g = ref_snr(
+        rounded(bs, torch.float32), rounded(uavs, torch.float32), rounded(trains, torch.float32), p
+    )
     assert 0 < g.max() < 1e-30
     # the trap this test guards against: the same product formed in watts in float32 is 0
     f32 = lambda x: torch.tensor(x, dtype=torch.float32)  # noqa: E731
-    d_b, d_t, cos = f32(math.hypot(40000, 50)), f32(math.hypot(40000, 50)), f32(50 / math.hypot(40000, 50))
-    naive = f32(0.01) * f32(0.01) ** 2 * d_b ** -2.6 * d_t ** -2.8 * cos**3 * cos**3
+    d_b, d_t, cos = (
+        f32(math.hypot(40000, 50)),
+        f32(math.hypot(40000, 50)),
+        f32(50 / math.hypot(40000, 50)),
+    )
+    naive = f32(0.01) * f32(0.01) ** 2 * d_b**-2.6 * d_t**-2.8 * cos**3 * cos**3
     assert naive.item() == 0.0
-    got = element_weights(as_t(bs, torch.float32), as_t(uavs, torch.float32), as_t(trains, torch.float32), p, model)
+    got = element_weights(
+        as_t(bs, torch.float32), as_t(uavs, torch.float32), as_t(trains, torch.float32), p, model
+    )
     want = ref_rate(g) if model == "additive" else np.sqrt(g)
     assert (got > 0).all()
     np.testing.assert_allclose(got.double().numpy(), want, rtol=1e-5)
@@ -371,8 +426,17 @@ TANG_LAMBDA = SPEED_OF_LIGHT_MPS / 10.5e9
 
 def tang_params(**kw) -> ChannelParams:
     base = dict(
-        pathloss="tang", nx=8, ny=32, dx_m=0.01, dy_m=0.01, wavelength_m=TANG_LAMBDA, alpha=0.7,
-        gain_tx_dbi=21.0, gain_rx_dbi=21.0, tx_power_dbm=0.0, noise_power_dbm=0.0,
+        pathloss="tang",
+        nx=8,
+        ny=32,
+        dx_m=0.01,
+        dy_m=0.01,
+        wavelength_m=TANG_LAMBDA,
+        alpha=0.7,
+        gain_tx_dbi=21.0,
+        gain_rx_dbi=21.0,
+        tx_power_dbm=0.0,
+        noise_power_dbm=0.0,
     )
     base.update(kw)
     return ChannelParams(**base)
@@ -384,8 +448,12 @@ def tang_closed_form_db(d1, d2, theta_t, theta_r, p: ChannelParams) -> float:
     gt, gr = 10 ** (p.gain_tx_dbi / 10), 10 ** (p.gain_rx_dbi / 10)
     f_t, f_r = math.cos(theta_t) ** 3, math.cos(theta_r) ** 3
     n_cells = p.nx * p.ny
-    pl = 64 * math.pi**3 * d1**2 * d2**2 / (
-        gt * gr * g * n_cells**2 * p.dx_m * p.dy_m * p.wavelength_m**2 * f_t * f_r * p.alpha**2
+    pl = (
+        64
+        * math.pi**3
+        * d1**2
+        * d2**2
+        / (gt * gr * g * n_cells**2 * p.dx_m * p.dy_m * p.wavelength_m**2 * f_t * f_r * p.alpha**2)
     )
     return 10 * math.log10(pl)
 
@@ -394,7 +462,13 @@ def coherent_path_loss_db(d1, d2, theta_t, theta_r, p: ChannelParams, phi_r=math
     """1 / ((sum_n a_n)^2 sigma^2 / Pt) in dB for Tx and Rx at the given distances and angles."""
     c = np.array([0.0, 0.0, 100.0])
     tx = c + d1 * np.array([math.sin(theta_t), 0.0, -math.cos(theta_t)])
-    rx = c + d2 * np.array([math.sin(theta_r) * math.cos(phi_r), math.sin(theta_r) * math.sin(phi_r), -math.cos(theta_r)])
+    rx = c + d2 * np.array(
+        [
+            math.sin(theta_r) * math.cos(phi_r),
+            math.sin(theta_r) * math.sin(phi_r),
+            -math.cos(theta_r),
+        ]
+    )
     t = lambda x: torch.tensor(x, dtype=torch.float64)  # noqa: E731
     a = element_weights(t(tx), t(c[None]), t(rx[None]), p, "coherent")[:, 0]
     snr = a.sum().item() ** 2
@@ -407,7 +481,9 @@ def test_numeric_pattern_gain_of_cos3_is_8():
         assert pattern_gain(q) == pytest.approx(numeric_pattern_gain(q), rel=1e-10)
 
 
-@pytest.mark.parametrize("d1,d2,theta_t,theta_r", [(20, 30, 0.0, 0.3), (50, 60, 0.5, 0.2), (100, 40, 0.9, 0.6)])
+@pytest.mark.parametrize(
+    "d1,d2,theta_t,theta_r", [(20, 30, 0.0, 0.3), (50, 60, 0.5, 0.2), (100, 40, 0.9, 0.6)]
+)
 def test_tang_matches_far_field_closed_form(d1, d2, theta_t, theta_r):
     p = tang_params()
     got = coherent_path_loss_db(d1, d2, theta_t, theta_r, p)
@@ -433,7 +509,9 @@ def test_tang_scaling_laws():
 
 def test_tang_uses_free_space_exponents_and_ignores_rho0():
     p = tang_params(rho0_db=-50.0, delta_bu=4.0, delta_ut=4.0)
-    assert coherent_path_loss_db(40, 60, 0.4, 0.5, p) == pytest.approx(coherent_path_loss_db(40, 60, 0.4, 0.5, tang_params()), abs=1e-9)
+    assert coherent_path_loss_db(40, 60, 0.4, 0.5, p) == pytest.approx(
+        coherent_path_loss_db(40, 60, 0.4, 0.5, tang_params()), abs=1e-9
+    )
 
 
 # ----------------------------------------------------------------------------------------
@@ -470,7 +548,9 @@ def test_far_field_paper_case_values():
     assert bound == pytest.approx(4.80e-3, rel=1e-3)  # |log g error| <= 0.0048: 0.48 %, 0.021 dB
     bs = torch.tensor([0.0, 0.0, 0.0], dtype=torch.float64)
     uav = torch.tensor([[60.0, 0.0, 80.0]], dtype=torch.float64)  # 100 m from the BS
-    train = torch.tensor([[60.0 + math.sqrt(300**2 - 80**2), 0.0, 0.0]], dtype=torch.float64)  # 300 m
+    train = torch.tensor(
+        [[60.0 + math.sqrt(300**2 - 80**2), 0.0, 0.0]], dtype=torch.float64
+    )  # 300 m
     got = far_field_log_error_bound(bs, uav, train, p)
     assert got.item() == pytest.approx(bound, rel=1e-9)
     w = element_weights(bs, uav, train, p)
@@ -485,7 +565,9 @@ def test_far_field_weights_are_the_centre_value():
     w = element_weights(t(bs), t(uavs), t(trains), p)
     assert w.shape == (24, 4)
     centre = ref_rate(ref_snr(bs, uavs, trains, ChannelParams(nx=1, ny=1)))  # [U, M]
-    np.testing.assert_allclose(w.view(2, 12, 4).numpy(), np.repeat(centre[:, None], 12, 1), rtol=1e-12)
+    np.testing.assert_allclose(
+        w.view(2, 12, 4).numpy(), np.repeat(centre[:, None], 12, 1), rtol=1e-12
+    )
 
 
 # ----------------------------------------------------------------------------------------
@@ -498,7 +580,12 @@ def ref_los_phase(bs, uavs, trains, p):
         for k, o in enumerate(off):
             pos = c + o
             for m, t in enumerate(np.asarray(trains, float)):
-                out[u * len(off) + k, m] = -2 * math.pi * (np.linalg.norm(pos - bs) + np.linalg.norm(pos - t)) / p.wavelength_m
+                out[u * len(off) + k, m] = (
+                    -2
+                    * math.pi
+                    * (np.linalg.norm(pos - bs) + np.linalg.norm(pos - t))
+                    / p.wavelength_m
+                )
     return out
 
 
@@ -521,7 +608,11 @@ def test_train_rates_both_models_against_reference():
     # rates_from_weights / served_weight agree with train_rates
     w = element_weights(t(bs), t(uavs), t(trains), p, "coherent")
     np.testing.assert_allclose(rates_from_weights(w, idx, p, "coherent").numpy(), coh, rtol=1e-12)
-    np.testing.assert_allclose(served_weight(w, idx).numpy(), [np.sqrt(g[assign == m, m]).sum() for m in range(4)], rtol=1e-12)
+    np.testing.assert_allclose(
+        served_weight(w, idx).numpy(),
+        [np.sqrt(g[assign == m, m]).sum() for m in range(4)],
+        rtol=1e-12,
+    )
 
 
 @pytest.mark.parametrize("bits", [1, 2, 3])
@@ -533,7 +624,9 @@ def test_quantised_phases_against_reference_complex_sum(bits):
     assign = np.arange(36) % 4
     step = 2 * math.pi / 2**bits
     t = lambda x: as_t(x, torch.float64)  # noqa: E731
-    got = train_rates(t(bs), t(uavs), t(trains), torch.as_tensor(assign), p, "coherent", phase_bits=bits).numpy()
+    got = train_rates(
+        t(bs), t(uavs), t(trains), torch.as_tensor(assign), p, "coherent", phase_bits=bits
+    ).numpy()
     for m in range(4):
         sel = np.flatnonzero(assign == m)
         theta = np.round(np.mod(-psi[sel, m], 2 * math.pi) / step) * step  # co-phase, then quantise
@@ -602,7 +695,9 @@ def test_worked_example_numbers():
     d_t = np.linalg.norm(uav[0] - tr, axis=1)
     assert d_b == pytest.approx(201.556, abs=1e-3)
     np.testing.assert_allclose(d_t, [321.131, 326.688, 251.247, 258.312], atol=1e-3)
-    np.testing.assert_allclose(np.degrees(np.arccos(100 / d_t)), [71.856, 72.175, 66.546, 67.224], atol=1e-3)
+    np.testing.assert_allclose(
+        np.degrees(np.arccos(100 / d_t)), [71.856, 72.175, 66.546, 67.224], atol=1e-3
+    )
     g_c = ref_snr(bs, uav, tr, ChannelParams(nx=1, ny=1))[0]
     np.testing.assert_allclose(g_c, [3.60266e-9, 3.26142e-9, 1.49553e-8, 1.27333e-8], rtol=1e-5)
     # per-element rates and train rates from the code

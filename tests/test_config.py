@@ -15,8 +15,8 @@ from marl_irs.channel import ChannelParams, train_rates
 from marl_irs.config import (
     ConfigError,
     EnvConfig,
-    TrackConfig,
     RailwayConfig,
+    TrackConfig,
     UAVConfig,
     env_config_from_dict,
 )
@@ -130,7 +130,11 @@ BAD = [
     ("uav.l_min_m", 400.0, [r"env\.uav\.l_min_m = 400\.0", r"< env\.uav\.l_max_m = 350\.0"]),
     ("uav.v_max_mps", -3.0, [r"env\.uav\.v_max_mps = -3\.0", r"must be > 0"]),
     ("train.speed_mps", -100.0, [r"env\.train\.speed_mps = -100\.0", r"must be >= 0 and <= 1000"]),
-    ("assignment", "hungarian", [r"env\.assignment = 'hungarian'", r"\['exact', 'fast', 'equal', 'random'\]"]),
+    (
+        "assignment",
+        "hungarian",
+        [r"env\.assignment = 'hungarian'", r"\['exact', 'fast', 'equal', 'random'\]"],
+    ),
     ("rate_model", "shannon", [r"env\.rate_model = 'shannon'", r"\['additive', 'coherent'\]"]),
     ("channel.nx", 0, [r"env\.channel\.nx = 0", r"must be >= 1 and <= 1024"]),
     ("channel.bandwidth_hz", -20e6, [r"env\.channel\.bandwidth_hz = -20000000\.0", r"must be > 0"]),
@@ -144,13 +148,33 @@ BAD = [
     ("layout", "grid", [r"env\.layout = 'grid'", r"\['paper', 'random'\]"]),
     ("phase_bits", 0, [r"env\.phase_bits = 0", r"must be >= 1 and <= 16"]),
     ("r0_bps", -1.0, [r"env\.r0_bps = -1\.0", r"must be >= 0"]),
-    ("uav.separation", "soft", [r"env\.uav\.separation = 'soft'", r"\['penalty', 'hard', 'none'\]"]),
-    ("uav.start_m", [[550.0, 175.0, 20.0]], [r"env\.uav\.start_m\[0\] altitude 20\.0", r"\[l_min_m, l_max_m\] = \[50\.0, 350\.0\]"]),
-    ("uav.start_m", [[550.0, 175.0, 100.0], [0, 0, 100]], [r"env\.uav\.start_m has 2 positions", r"n_uav = 1"]),
+    (
+        "uav.separation",
+        "soft",
+        [r"env\.uav\.separation = 'soft'", r"\['penalty', 'hard', 'none'\]"],
+    ),
+    (
+        "uav.start_m",
+        [[550.0, 175.0, 20.0]],
+        [r"env\.uav\.start_m\[0\] altitude 20\.0", r"\[l_min_m, l_max_m\] = \[50\.0, 350\.0\]"],
+    ),
+    (
+        "uav.start_m",
+        [[550.0, 175.0, 100.0], [0, 0, 100]],
+        [r"env\.uav\.start_m has 2 positions", r"n_uav = 1"],
+    ),
     ("bs_m", [550.0, 350.0, 60.0], [r"env\.bs_m altitude 60\.0", r"< uav\.l_min_m = 50\.0"]),
     ("tracks.0.kind", "zigzag", [r"env\.tracks\[0\]\.kind = 'zigzag'", r"\['straight', 'arc'\]"]),
-    ("tracks.1.end_xy_m", [-2450.0, -10.0], [r"env\.tracks\[1\]\.start_xy_m and env\.tracks\[1\]\.end_xy_m must differ"]),
-    ("tracks.0.start_xy_m", [0.0, 1.0, 2.0], [r"env\.tracks\[0\]\.start_xy_m", r"must have 2 entries"]),
+    (
+        "tracks.1.end_xy_m",
+        [-2450.0, -10.0],
+        [r"env\.tracks\[1\]\.start_xy_m and env\.tracks\[1\]\.end_xy_m must differ"],
+    ),
+    (
+        "tracks.0.start_xy_m",
+        [0.0, 1.0, 2.0],
+        [r"env\.tracks\[0\]\.start_xy_m", r"must have 2 entries"],
+    ),
     ("train.direction", [1, -1, 1, 0], [r"env\.train\.direction\[3\] = 0", r"\[1, -1\]"]),
     ("train.track", [0, 1, 0, 2], [r"env\.train\.track\[3\] = 2", r"must be >= 0 and <= 1"]),
     ("area_m", [100.0, 0.0, 0.0, 700.0], [r"env\.area_m", r"x_min < x_max"]),
@@ -169,7 +193,9 @@ def test_bad_values_are_rejected_with_field_and_range(path, value, patterns):
 def test_more_trains_than_elements_is_rejected():
     d = paper_dict()
     d["channel"].update(nx=1, ny=2)
-    with pytest.raises(ConfigError, match=r"env\.n_train = 4 is out of range: must be <= n_uav \* nx \* ny = 2"):
+    with pytest.raises(
+        ConfigError, match=r"env\.n_train = 4 is out of range: must be <= n_uav \* nx \* ny = 2"
+    ):
         env_config_from_dict(d)
 
 
@@ -179,7 +205,10 @@ def test_more_trains_than_elements_is_rejected():
         ({"colour": "red"}, r"env has unknown key\(s\) \['colour'\]: allowed keys are \["),
         ({"channel": {"nx": 10, "n_x": 3}}, r"env\.channel has unknown key\(s\) \['n_x'\]"),
         ({"uav": {"vmax": 3}}, r"env\.uav has unknown key\(s\) \['vmax'\]"),
-        ({"tracks": [{"kind": "straight", "length": 3}]}, r"env\.tracks\[0\] has unknown key\(s\) \['length'\]"),
+        (
+            {"tracks": [{"kind": "straight", "length": 3}]},
+            r"env\.tracks\[0\] has unknown key\(s\) \['length'\]",
+        ),
         ({"tracks": "straight"}, r"env\.tracks must be a list"),
         ({"channel": 3}, r"env\.channel must be a mapping"),
     ],

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from marl_irs.channel import ChannelParams
-from marl_irs.config import EnvConfig, TrackConfig, RailwayConfig, UAVConfig
+from marl_irs.config import EnvConfig, RailwayConfig, TrackConfig, UAVConfig
 from marl_irs.geometry import (
     TrainState,
     arc_track,
@@ -38,12 +38,18 @@ def test_element_offsets_follow_design_numbering():
     for i in range(3):
         for j in range(4):
             n = i * 4 + j
-            np.testing.assert_allclose(off[n].numpy(), [(i - 1) * 0.01, (j - 1.5) * 0.02, 0.0], atol=1e-15)
+            np.testing.assert_allclose(
+                off[n].numpy(), [(i - 1) * 0.01, (j - 1.5) * 0.02, 0.0], atol=1e-15
+            )
     np.testing.assert_allclose(off.mean(0).numpy(), 0.0, atol=1e-15)  # centred on the UAV
     # the paper's 10 x 10 at 1 cm: a 9 cm square, corners 4.5 cm from the centre
     o = element_offsets(ChannelParams(), dtype=F64)
-    assert o[:, 0].max().item() == pytest.approx(0.045) and o[:, 1].min().item() == pytest.approx(-0.045)
-    assert torch.linalg.vector_norm(o, dim=-1).max().item() == pytest.approx(ChannelParams().array_radius_m)
+    assert o[:, 0].max().item() == pytest.approx(0.045) and o[:, 1].min().item() == pytest.approx(
+        -0.045
+    )
+    assert torch.linalg.vector_norm(o, dim=-1).max().item() == pytest.approx(
+        ChannelParams().array_radius_m
+    )
 
 
 def test_element_positions_uav_by_uav():
@@ -65,8 +71,14 @@ def test_straight_track_arc_length():
     assert cl[-1].item() == pytest.approx(500.0)
     s = torch.tensor([0.0, 250.0, 500.0, 600.0, -50.0], dtype=F64)
     pos, tan = point_on_track(poly.expand(5, 2, 3), cl.expand(5, 2), s)
-    np.testing.assert_allclose(pos.numpy(), [[0, 0, 0], [150, 200, 0], [300, 400, 0], [360, 480, 0], [-30, -40, 0]], atol=1e-9)
-    np.testing.assert_allclose(tan.numpy(), np.tile([0.6, 0.8, 0.0], (5, 1)), atol=1e-12)  # extended past both ends
+    np.testing.assert_allclose(
+        pos.numpy(),
+        [[0, 0, 0], [150, 200, 0], [300, 400, 0], [360, 480, 0], [-30, -40, 0]],
+        atol=1e-9,
+    )
+    np.testing.assert_allclose(
+        tan.numpy(), np.tile([0.6, 0.8, 0.0], (5, 1)), atol=1e-12
+    )  # extended past both ends
 
 
 def test_arc_track_points_lie_on_the_circle_at_their_arc_length():
@@ -79,7 +91,9 @@ def test_arc_track_points_lie_on_the_circle_at_their_arc_length():
     s = torch.linspace(0.0, float(cl[-1]), 101, dtype=F64)
     pos, tan = point_on_track(poly.expand(101, 65, 3), cl.expand(101, 65), s)
     radius = torch.linalg.vector_norm(pos[:, :2], dim=-1)
-    assert (radius <= r + 1e-9).all() and (radius >= r * math.cos(dtheta / 2) - 1e-9).all()  # sagitta < 0.8 m
+    assert (radius <= r + 1e-9).all() and (
+        radius >= r * math.cos(dtheta / 2) - 1e-9
+    ).all()  # sagitta < 0.8 m
     assert r - radius.min().item() < 0.8
     angle = torch.atan2(pos[:, 1], pos[:, 0])
     np.testing.assert_allclose(angle.numpy(), (s / cl[-1] * (a1 - a0)).numpy(), atol=2e-4)
@@ -107,16 +121,22 @@ def test_padded_polylines_keep_their_lengths():
 def test_track_polyline_of_configs():
     line = track_polyline(TrackConfig(kind="straight", start_xy_m=(0.0, 0.0), end_xy_m=(10.0, 0.0)))
     assert line.shape == (2, 3)
-    arc = track_polyline(TrackConfig(kind="arc", center_xy_m=(0.0, 0.0), radius_m=100.0, start_deg=90.0, end_deg=0.0))
+    arc = track_polyline(
+        TrackConfig(kind="arc", center_xy_m=(0.0, 0.0), radius_m=100.0, start_deg=90.0, end_deg=0.0)
+    )
     np.testing.assert_allclose(arc[0].numpy(), [0.0, 100.0, 0.0], atol=1e-9)
-    np.testing.assert_allclose(arc[-1].numpy(), [100.0, 0.0, 0.0], atol=1e-9)  # clockwise from 90 to 0 degrees
+    np.testing.assert_allclose(
+        arc[-1].numpy(), [100.0, 0.0, 0.0], atol=1e-9
+    )  # clockwise from 90 to 0 degrees
 
 
 # ----------------------------------------------------------------------------------------
 # trains moving along tracks
 # ----------------------------------------------------------------------------------------
 def two_track_state(speeds=(100.0, -80.0, 50.0)) -> TrainState:
-    verts = pad_polylines([straight_track((0.0, 0.0), (1000.0, 0.0)), arc_track((0.0, 0.0), 500.0, 0.0, math.pi, 65)])
+    verts = pad_polylines(
+        [straight_track((0.0, 0.0), (1000.0, 0.0)), arc_track((0.0, 0.0), 500.0, 0.0, math.pi, 65)]
+    )
     verts = verts.unsqueeze(0)  # [B=1, K=2, P, 3]
     return TrainState(
         vertices=verts,
@@ -132,7 +152,9 @@ def test_trains_move_at_their_speed_on_several_tracks():
     pos0, vel0 = st.positions()
     np.testing.assert_allclose(pos0[0, :2].numpy(), [[100, 0, 0], [900, 0, 0]], atol=1e-9)
     np.testing.assert_allclose(pos0[0, 2].numpy(), [500, 0, 0], atol=1e-9)
-    np.testing.assert_allclose(torch.linalg.vector_norm(vel0, dim=-1)[0].numpy(), [100, 80, 50], atol=1e-9)
+    np.testing.assert_allclose(
+        torch.linalg.vector_norm(vel0, dim=-1)[0].numpy(), [100, 80, 50], atol=1e-9
+    )
     assert vel0[0, 1, 0].item() == pytest.approx(-80.0)  # negative speed: towards the start
     st5 = st
     for _ in range(5):
@@ -141,7 +163,9 @@ def test_trains_move_at_their_speed_on_several_tracks():
     np.testing.assert_allclose(pos5[0, 0].numpy(), [600, 0, 0], atol=1e-9)
     np.testing.assert_allclose(pos5[0, 1].numpy(), [500, 0, 0], atol=1e-9)
     # on the arc the train has covered 250 m of arc length, i.e. ~0.5 rad
-    assert math.atan2(pos5[0, 2, 1].item(), pos5[0, 2, 0].item()) == pytest.approx(250.0 / 500.0 / (1 - (math.pi / 64) ** 2 / 24), abs=2e-4)
+    assert math.atan2(pos5[0, 2, 1].item(), pos5[0, 2, 0].item()) == pytest.approx(
+        250.0 / 500.0 / (1 - (math.pi / 64) ** 2 / 24), abs=2e-4
+    )
     assert torch.linalg.vector_norm(pos5[0, 2, :2]).item() == pytest.approx(500.0, abs=0.8)
     # dtype conversion and indexing keep the state
     assert st.to(torch.float32).s_m.dtype == torch.float32
@@ -152,21 +176,31 @@ def test_trains_move_at_their_speed_on_several_tracks():
 # UAV kinematics: C6 speed bound, C7 altitude band
 # ----------------------------------------------------------------------------------------
 def test_move_uavs_speed_bound_and_altitude_band():
-    uavs = torch.tensor([[[0.0, 0.0, 100.0], [0.0, 0.0, 60.0], [0.0, 0.0, 340.0], [0.0, 0.0, 200.0]]], dtype=F64)
-    action = torch.tensor([[[1.0, 1.0, 1.0], [0.0, 0.0, -1.0], [0.0, 0.5, 1.0], [5.0, float("nan"), 0.0]]], dtype=F64)
+    uavs = torch.tensor(
+        [[[0.0, 0.0, 100.0], [0.0, 0.0, 60.0], [0.0, 0.0, 340.0], [0.0, 0.0, 200.0]]], dtype=F64
+    )
+    action = torch.tensor(
+        [[[1.0, 1.0, 1.0], [0.0, 0.0, -1.0], [0.0, 0.5, 1.0], [5.0, float("nan"), 0.0]]], dtype=F64
+    )
     new, disp, left = move_uavs(uavs, action, v_max_mps=55.0, dt_s=1.0, l_min_m=50.0, l_max_m=350.0)
     step = torch.linalg.vector_norm(new - uavs, dim=-1)[0]
     assert (step <= 55.0 + 1e-9).all()
-    np.testing.assert_allclose(new[0, 0].numpy(), [55 / math.sqrt(3)] * 2 + [100 + 55 / math.sqrt(3)], atol=1e-9)
+    np.testing.assert_allclose(
+        new[0, 0].numpy(), [55 / math.sqrt(3)] * 2 + [100 + 55 / math.sqrt(3)], atol=1e-9
+    )
     assert new[0, 1, 2].item() == 50.0 and new[0, 2, 2].item() == 350.0  # clamped into the band
     assert left[0].tolist() == [False, True, True, False]
-    np.testing.assert_allclose(new[0, 3].numpy(), [55.0, 0.0, 200.0])  # clipped to [-1, 1], NaN -> 0
+    np.testing.assert_allclose(
+        new[0, 3].numpy(), [55.0, 0.0, 200.0]
+    )  # clipped to [-1, 1], NaN -> 0
     torch.testing.assert_close(disp, new - uavs)
 
 
 def test_move_uavs_random_actions_respect_bounds():
     g = torch.Generator().manual_seed(0)
-    uavs = torch.rand(256, 3, 3, generator=g, dtype=F64) * torch.tensor([1000.0, 700.0, 300.0], dtype=F64) + torch.tensor([0.0, 0.0, 50.0], dtype=F64)
+    uavs = torch.rand(256, 3, 3, generator=g, dtype=F64) * torch.tensor(
+        [1000.0, 700.0, 300.0], dtype=F64
+    ) + torch.tensor([0.0, 0.0, 50.0], dtype=F64)
     for _ in range(5):
         a = torch.randn(256, 3, 3, generator=g, dtype=F64) * 2
         new, _, _ = move_uavs(uavs, a, 55.0, 1.0, 50.0, 350.0)
@@ -195,7 +229,9 @@ def test_paper_scenario_layout():
     pos, vel = sc.trains.positions()
     # default schedule (docs/model.md): track 0 forwards from BS x - 1750 m, track 1 backwards
     # from BS x + 1750 m, 400 m apart on each track (to the schedule's 0.3 m search grid)
-    np.testing.assert_allclose(pos[0].numpy(), [[-1200, 0, 0], [2300, -10, 0], [-800, 0, 0], [1900, -10, 0]], atol=0.5)
+    np.testing.assert_allclose(
+        pos[0].numpy(), [[-1200, 0, 0], [2300, -10, 0], [-800, 0, 0], [1900, -10, 0]], atol=0.5
+    )
     np.testing.assert_allclose(vel[0, :, 0].numpy(), [100, -100, 100, -100], atol=1e-9)
     assert sc.trains.track_of[0].tolist() == [0, 1, 0, 1]
     # over the 40-slot episode every train passes the BS's x
@@ -211,10 +247,14 @@ def test_paper_scenario_follows_its_config():
         n_uav=2,
         n_train=3,
         uav=UAVConfig(start_m=((100.0, 100.0, 80.0), (200.0, 100.0, 90.0))),
-        train=RailwayConfig(speed_mps=50.0, track=(1, 1, 0), start_s_m=(0.0, 10.0, 20.0), direction=(1, -1, 1)),
+        train=RailwayConfig(
+            speed_mps=50.0, track=(1, 1, 0), start_s_m=(0.0, 10.0, 20.0), direction=(1, -1, 1)
+        ),
         tracks=(
             TrackConfig(kind="straight", start_xy_m=(0.0, 0.0), end_xy_m=(1000.0, 0.0)),
-            TrackConfig(kind="arc", center_xy_m=(0.0, 0.0), radius_m=500.0, start_deg=0.0, end_deg=90.0),
+            TrackConfig(
+                kind="arc", center_xy_m=(0.0, 0.0), radius_m=500.0, start_deg=0.0, end_deg=90.0
+            ),
         ),
     )
     sc = paper_scenario(cfg, dtype=F64)
@@ -235,7 +275,9 @@ def test_random_scenarios_are_seeded_and_inside_the_area():
     torch.testing.assert_close(a.trains.s_m, b.trains.s_m)
     assert not torch.allclose(a.bs_m, c.bs_m)
     x0, x1, y0, y1 = cfg.area_m
-    assert ((a.bs_m[:, 0] >= x0) & (a.bs_m[:, 0] <= x1) & (a.bs_m[:, 1] >= y0) & (a.bs_m[:, 1] <= y1)).all()
+    assert (
+        (a.bs_m[:, 0] >= x0) & (a.bs_m[:, 0] <= x1) & (a.bs_m[:, 1] >= y0) & (a.bs_m[:, 1] <= y1)
+    ).all()
     assert (a.bs_m[:, 2] == cfg.bs_m[2]).all()
     z = a.uav_start_m[..., 2]
     assert (z >= cfg.uav.l_min_m).all() and (z <= cfg.uav.l_max_m).all()
@@ -267,4 +309,6 @@ def test_random_tracks_are_6km_double_tracks_and_trains_cross_the_area():
     assert (best < 700).all()
     # track centre points lie in the central half of the service area
     x0, x1, y0, y1 = cfg.area_m
-    assert (mid[:, 0] >= x0 + 0.25 * (x1 - x0) - 1e-6).all() and (mid[:, 0] <= x0 + 0.75 * (x1 - x0) + 1e-6).all()
+    assert (mid[:, 0] >= x0 + 0.25 * (x1 - x0) - 1e-6).all() and (
+        mid[:, 0] <= x0 + 0.75 * (x1 - x0) + 1e-6
+    ).all()

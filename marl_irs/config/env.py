@@ -2,8 +2,9 @@
 
 ``configs/env/*.yaml`` map one-to-one onto :class:`EnvConfig`
 (:func:`marl_irs.config.from_dict.env_config_from_dict` builds it from a plain dict or an
-OmegaConf node); every dataclass validates its fields on construction. A bad value raises :class:`ConfigError` naming the field
-and its allowed range, e.g. ``env.uav.l_min_m = 400.0 must be < env.uav.l_max_m = 350.0``.
+OmegaConf node); every dataclass validates its fields on construction. A bad value raises
+:class:`ConfigError` naming the field and its allowed range, e.g.
+``env.uav.l_min_m = 400.0 must be < env.uav.l_max_m = 350.0``.
 
 Defaults are the paper's table 1 and DESIGN.md; the values the paper leaves open (track shape,
 train schedule, altitude band, episode length, R0) are documented in docs/model.md.
@@ -12,11 +13,11 @@ train schedule, altitude band, episode length, R0) are documented in docs/model.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
-from marl_irs.config.validate import ConfigError, check_choice, check_number, check_vector
 from marl_irs.config.channel_params import RATE_MODELS, ChannelParams
+from marl_irs.config.validate import ConfigError, check_choice, check_number, check_vector
 
 __all__ = [
     "ASSIGNMENT_METHODS",
@@ -61,14 +62,20 @@ class TrackConfig:
             a = check_vector(f"{prefix}.start_xy_m", self.start_xy_m, 2)
             b = check_vector(f"{prefix}.end_xy_m", self.end_xy_m, 2)
             if a == b:
-                raise ConfigError(f"{prefix}.start_xy_m and {prefix}.end_xy_m must differ (a track needs length > 0)")
+                raise ConfigError(
+                    f"{prefix}.start_xy_m and {prefix}.end_xy_m must differ "
+                    "(a track needs length > 0)"
+                )
         else:
             check_vector(f"{prefix}.center_xy_m", self.center_xy_m, 2)
             check_number(f"{prefix}.radius_m", self.radius_m, lo=1.0, hi=1e6)
             check_number(f"{prefix}.start_deg", self.start_deg, lo=-720.0, hi=720.0)
             check_number(f"{prefix}.end_deg", self.end_deg, lo=-720.0, hi=720.0)
             if self.start_deg == self.end_deg:
-                raise ConfigError(f"{prefix}.start_deg and {prefix}.end_deg must differ (a track needs length > 0)")
+                raise ConfigError(
+                    f"{prefix}.start_deg and {prefix}.end_deg must differ "
+                    "(a track needs length > 0)"
+                )
 
 
 @dataclass(frozen=True)
@@ -111,7 +118,9 @@ class UAVConfig:
         check_number(f"{prefix}.band_penalty", self.band_penalty, lo=0.0, hi=1e6)
         if self.start_m is not None:
             if len(self.start_m) != n_uav:
-                raise ConfigError(f"{prefix}.start_m has {len(self.start_m)} positions, must have n_uav = {n_uav}")
+                raise ConfigError(
+                    f"{prefix}.start_m has {len(self.start_m)} positions, must have n_uav = {n_uav}"
+                )
             for u, pos in enumerate(self.start_m):
                 xyz = check_vector(f"{prefix}.start_m[{u}]", pos, 3)
                 if not self.l_min_m <= xyz[2] <= self.l_max_m:
@@ -145,7 +154,9 @@ class RailwayConfig:
         for name in ("track", "start_s_m", "direction"):
             val = getattr(self, name)
             if val is not None and len(val) != n_train:
-                raise ConfigError(f"{prefix}.{name} has {len(val)} entries, must have n_train = {n_train}")
+                raise ConfigError(
+                    f"{prefix}.{name} has {len(val)} entries, must have n_train = {n_train}"
+                )
         for m, k in enumerate(self.track or ()):
             check_number(f"{prefix}.track[{m}]", k, lo=0, hi=n_tracks - 1, integer=True)
         for m, s in enumerate(self.start_s_m or ()):
@@ -178,10 +189,11 @@ class EnvConfig:
             observation normalisation.
         tracks: the tracks of the paper layout.
         uav, train: kinematics (:class:`UAVConfig`, :class:`RailwayConfig`).
-        channel: IRS geometry and channel constants (:class:`marl_irs.channel.ChannelParams`).
+        channel: IRS geometry and channel constants (:class:`marl_irs.config.ChannelParams`).
         rate_model: ``"additive"`` (eq. 9, the paper) or ``"coherent"``.
         phase_bits: phase quantisation of the coherent model (``None`` = continuous).
-        assignment: element-to-train assignment per slot: ``exact`` | ``fast`` | ``equal`` | ``random``.
+        assignment: element-to-train assignment per slot: ``exact`` | ``fast`` | ``equal`` |
+            ``random``.
         assignment_rel_gap: relative optimality gap accepted by the ``exact`` solver.
         assignment_time_limit_s: wall-clock limit per instance of the ``exact`` solver (``None``
             = :data:`marl_irs.assignment.DEFAULT_TIME_LIMIT_S`); when reached, the best
@@ -227,24 +239,30 @@ class EnvConfig:
         bs = check_vector(f"{prefix}.bs_m", self.bs_m, 3)
         area = check_vector(f"{prefix}.area_m", self.area_m, 4)
         if not (area[0] < area[1] and area[2] < area[3]):
-            raise ConfigError(f"{prefix}.area_m = {self.area_m!r} must satisfy x_min < x_max and y_min < y_max")
+            raise ConfigError(
+                f"{prefix}.area_m = {self.area_m!r} must satisfy x_min < x_max and y_min < y_max"
+            )
         if len(self.tracks) == 0:
             raise ConfigError(f"{prefix}.tracks must hold at least one track")
         for k, t in enumerate(self.tracks):
             if not isinstance(t, TrackConfig):
-                raise ConfigError(f"{prefix}.tracks[{k}] must be a TrackConfig, got {type(t).__name__}")
+                raise ConfigError(
+                    f"{prefix}.tracks[{k}] must be a TrackConfig, got {type(t).__name__}"
+                )
             t.validate(f"{prefix}.tracks[{k}]")
         self.uav.validate(f"{prefix}.uav", self.n_uav)
         if bs[2] < 0 or bs[2] >= self.uav.l_min_m:
             raise ConfigError(
-                f"{prefix}.bs_m altitude {bs[2]!r} is out of range: must be >= 0 and < uav.l_min_m = {self.uav.l_min_m}"
+                f"{prefix}.bs_m altitude {bs[2]!r} is out of range: "
+                f"must be >= 0 and < uav.l_min_m = {self.uav.l_min_m}"
             )
         self.train.validate(f"{prefix}.train", self.n_train, len(self.tracks))
         self.channel.validate(f"{prefix}.channel")
         n_el = self.n_uav * self.channel.n_elements
         if self.n_train > n_el:
             raise ConfigError(
-                f"{prefix}.n_train = {self.n_train} is out of range: must be <= n_uav * nx * ny = {n_el} "
+                f"{prefix}.n_train = {self.n_train} is out of range: "
+                f"must be <= n_uav * nx * ny = {n_el} "
                 "(every train needs at least one element)"
             )
         check_choice(f"{prefix}.rate_model", self.rate_model, RATE_MODELS)
@@ -253,11 +271,19 @@ class EnvConfig:
         check_choice(f"{prefix}.assignment", self.assignment, ASSIGNMENT_METHODS)
         check_number(f"{prefix}.assignment_rel_gap", self.assignment_rel_gap, lo=0.0, hi=1.0)
         if self.assignment_time_limit_s is not None:
-            check_number(f"{prefix}.assignment_time_limit_s", self.assignment_time_limit_s, lo=0.0, hi=1e6, lo_open=True)
+            check_number(
+                f"{prefix}.assignment_time_limit_s",
+                self.assignment_time_limit_s,
+                lo=0.0,
+                hi=1e6,
+                lo_open=True,
+            )
         check_choice(f"{prefix}.reward", self.reward, REWARDS)
         check_number(f"{prefix}.r0_bps", self.r0_bps, lo=0.0, hi=1e15)
         if self.reward_scale_bps is not None:
-            check_number(f"{prefix}.reward_scale_bps", self.reward_scale_bps, lo=0.0, hi=1e15, lo_open=True)
+            check_number(
+                f"{prefix}.reward_scale_bps", self.reward_scale_bps, lo=0.0, hi=1e15, lo_open=True
+            )
 
     @property
     def n_elements(self) -> int:

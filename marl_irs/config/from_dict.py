@@ -41,7 +41,9 @@ def _build(cls: type, data: dict, prefix: str) -> Any:
     known = {f.name for f in fields(cls)}
     unknown = sorted(set(data) - known)
     if unknown:
-        raise ConfigError(f"{prefix} has unknown key(s) {unknown}: allowed keys are {sorted(known)}")
+        raise ConfigError(
+            f"{prefix} has unknown key(s) {unknown}: allowed keys are {sorted(known)}"
+        )
     kwargs = {}
     for k, v in data.items():
         if k in _NESTED and cls is EnvConfig:
