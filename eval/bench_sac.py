@@ -30,15 +30,25 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench(n_uav: int, share: bool, n_updates: int, frames: int) -> dict[str, float]:
-    cfg = train_config_from_dict({"env": {"n_uav": n_uav, "n_train": 4, "num_envs": 64}, "logger": {"backend": "none"}})
+    cfg = train_config_from_dict(
+        {"env": {"n_uav": n_uav, "n_train": 4, "num_envs": 64}, "logger": {"backend": "none"}}
+    )
     env = make_env(cfg, seed=0)
     net = NetworkConfig(share_params=share)
     actor = make_actor(observation_dim(env), n_uav, net)
-    loss, target = make_loss(actor, make_critic(observation_dim(env), n_uav, net), n_uav, OptimConfig())
+    loss, target = make_loss(
+        actor, make_critic(observation_dim(env), n_uav, net), n_uav, OptimConfig()
+    )
     opt = make_optimizer(loss, OptimConfig())
-    fpb = cfg.num_envs * cfg.env.horizon
-    collector = Collector(env, actor, frames_per_batch=fpb, total_frames=fpb * (1 + frames // fpb),
-                          reset_at_each_iter=True, auto_register_policy_transforms=False)
+    fpb = cfg.env_runtime.num_envs * cfg.env.horizon
+    collector = Collector(
+        env,
+        actor,
+        frames_per_batch=fpb,
+        total_frames=fpb * (1 + frames // fpb),
+        reset_at_each_iter=True,
+        auto_register_policy_transforms=False,
+    )
     rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=256)
     it = iter(collector)
     rb.extend(next(it).reshape(-1))  # warm-up batch
@@ -81,19 +91,28 @@ def main() -> None:
             rows.append((n_uav, share, r))
             print(n_uav, share, r, flush=True)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    cmd = "python eval/bench_sac.py" + (" --quick" if args.quick else "") + (f" --threads {args.threads}" if args.threads != 1 else "")
+    cmd = (
+        "python eval/bench_sac.py"
+        + (" --quick" if args.quick else "")
+        + (f" --threads {args.threads}" if args.threads != 1 else "")
+    )
     lines = [
         "## SAC throughput (issue 5)",
         "",
         f"Command: `{cmd}`  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, {args.threads} torch "
-        f"thread(s); 1-minute load average at the end {load:.1f}; date {dt.date.today().isoformat()}.",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+        f"{args.threads} torch thread(s); 1-minute load average at the end {load:.1f}; "
+        f"date {dt.date.today().isoformat()}.",
         "",
-        "| UAVs | parameters | SAC updates/s (batch 256) | collection frames/s (64 envs, Collector + actor) |",
+        "| UAVs | parameters | SAC updates/s (batch 256) "
+        "| collection frames/s (64 envs, Collector + actor) |",
         "| --- | --- | --- | --- |",
     ]
     for n_uav, share, r in rows:
-        lines.append(f"| {n_uav} | {'shared' if share else 'independent'} | {r['updates_per_s']:.1f} | {r['collect_fps']:,.0f} |")
+        lines.append(
+            f"| {n_uav} | {'shared' if share else 'independent'} | {r['updates_per_s']:.1f} | "
+            f"{r['collect_fps']:,.0f} |"
+        )
     lines.append("")
     args.doc.write_text("\n".join(lines))
     print("\n".join(lines))

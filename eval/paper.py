@@ -1,10 +1,10 @@
 """The paper's evaluation in one command (fig. 7-10, the methods table, beyond the paper).
 
-    python eval/paper.py                                   # train 5 seeds (default config), evaluate
-    python eval/paper.py 'policy=[outputs/a,outputs/b]'    # evaluate trained runs of train/sac.py
-    python eval/paper.py policy=outputs/a                  # (a comma-separated string works when quoted)
-    python eval/paper.py policy=latest                     # the newest run under outputs/ (after `make train`)
-    python eval/paper.py preset=quick                      # <= 5 min: tiny training, short horizon
+    python eval/paper.py                                 # train 5 seeds (default config), evaluate
+    python eval/paper.py 'policy=[outputs/a,outputs/b]'  # evaluate trained runs of train/sac.py
+    python eval/paper.py policy=outputs/a                # (a comma-separated string works quoted)
+    python eval/paper.py policy=latest                   # the newest run under outputs/
+    python eval/paper.py preset=quick                    # <= 5 min: tiny training, short horizon
     python eval/paper.py seeds=3 scenario.seeds=3 beyond.enabled=false
 
 Options: configs/eval/paper.yaml. Writes into the Hydra run directory (outputs/paper/<date>/<time>):
@@ -41,8 +41,11 @@ def main(cfg: DictConfig) -> dict:
     command = " ".join(["python eval/paper.py", *hc.overrides.task, *hyd])
     data = run(opts, out, command)
     lo = data.get("learned_over_oracle") or {}
-    log.info("wrote %s (learned/oracle on the paper scenario: %s)", out / "results_paper.md",
-             f"{lo['paper']['mean']:.3f}" if lo else "n/a")
+    log.info(
+        "wrote %s (learned/oracle on the paper scenario: %s)",
+        out / "results_paper.md",
+        f"{lo['paper']['mean']:.3f}" if lo else "n/a",
+    )
     return {"out": str(out)}
 
 

@@ -1,8 +1,9 @@
 """Scaling study over UAVs x trains x elements, as a Hydra multirun (one job per point).
 
     python eval/scaling.py -m preset=small                 # 1-4 UAVs x 4-8 trains, <= 30 min here
-    python eval/scaling.py -m                              # 1,2,4,8 UAVs x 4,8,16 trains (hours: use SLURM)
-    python eval/scaling.py -m hydra/launcher=submitit_slurm hydra.launcher.partition=<p> hydra.launcher.timeout_min=120
+    python eval/scaling.py -m                              # 1,2,4,8 UAVs x 4,8,16 trains (hours)
+    python eval/scaling.py -m hydra/launcher=submitit_slurm hydra.launcher.partition=<p> \
+        hydra.launcher.timeout_min=120
     python eval/scaling.py point.n_uav=2 point.n_train=8   # one point
     python eval/scaling.py aggregate=multirun/scaling/<date>/<time> publish=true
 
@@ -42,7 +43,12 @@ def main(cfg: DictConfig) -> dict:
         return {"figure": res["figure"]}
     out = Path(hc.runtime.output_dir)
     res = run_point(opts["point"], opts, out)
-    log.info("point %s: learned/best %.3f, %.0f env-steps/s", opts["point"], res["learned_over_best"], res["env_steps_per_s"])
+    log.info(
+        "point %s: learned/best %.3f, %.0f env-steps/s",
+        opts["point"],
+        res["learned_over_best"],
+        res["env_steps_per_s"],
+    )
     return {"point": opts["point"], "learned_over_best": res["learned_over_best"]}
 
 

@@ -57,20 +57,28 @@ def test_scenario_seed_zero_is_the_paper_scenario_and_jitter_is_seeded() -> None
 def test_replay_reproduces_a_rollout() -> None:
     cfg = EnvConfig(horizon=8, assignment="exact")
     sim = Simulator(cfg, 1, seed=0, dtype=torch.float64)
-    ref = rollout(sim, OracleController(method="fast", grid_kw={"xy_step_m": 55.0, "z_step_m": 100.0}), seed=0)
+    ref = rollout(
+        sim, OracleController(method="fast", grid_kw={"xy_step_m": 55.0, "z_step_m": 100.0}), seed=0
+    )
     again = rollout(sim, ReplayController(ref.positions[:, 0]), seed=0)
     assert torch.allclose(again.positions, ref.positions, atol=1e-9)
-    assert torch.allclose(again.min_rate, ref.min_rate, rtol=1e-9)
+    assert torch.allclose(again.min_rate_bps, ref.min_rate_bps, rtol=1e-9)
     mr, _ = score_positions(cfg, ref.positions[:, 0].numpy(), "exact", 0)
-    np.testing.assert_allclose(mr, ref.min_rate[:, 0].numpy(), rtol=1e-9)
+    np.testing.assert_allclose(mr, ref.min_rate_bps[:, 0].numpy(), rtol=1e-9)
     static = rollout(sim, StaticController(), seed=0)
     mr_eq, _ = score_positions(cfg, static.positions[:, 0].numpy(), "equal", 0)
-    assert np.all(mr_eq <= static.min_rate[:, 0].numpy() * (1 + 1e-9))  # OI >= SI on the same path
+    assert np.all(
+        mr_eq <= static.min_rate_bps[:, 0].numpy() * (1 + 1e-9)
+    )  # OI >= SI on the same path
 
 
 def test_marl_eval_json_format(tmp_path: Path) -> None:
-    p = marl_eval_json(tmp_path / "m.json", "env", {"task": {"alg": [[1.0, 2.0]], "ctl": [[3.0]]}},
-                       {"task": {"alg": [([0, 10], [0.5, 1.0])]}})
+    p = marl_eval_json(
+        tmp_path / "m.json",
+        "env",
+        {"task": {"alg": [[1.0, 2.0]], "ctl": [[3.0]]}},
+        {"task": {"alg": [([0, 10], [0.5, 1.0])]}},
+    )
     d = json.loads(p.read_text())
     run = d["env"]["task"]["alg"]["run_0"]
     assert run["step_1"] == {"step_count": 10, "return": [1.0]}
@@ -84,10 +92,17 @@ def test_docs_blocks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(docs, "ROOT", tmp_path)
     (tmp_path / "frag.md").write_text("# Frag\n\ntext\n```\n# not a heading\n```\n")
     res = tmp_path / "results.md"
-    res.write_text("# R\n\n<!-- BEGIN include:frag.md -->\nold\n<!-- END include:frag.md -->\ntail\n")
+    res.write_text(
+        "# R\n\n<!-- BEGIN include:frag.md -->\nold\n<!-- END include:frag.md -->\ntail\n"
+    )
     assert include_fragments(res) == ["frag.md"]
     text = res.read_text()
-    assert "### Frag" in text and "# not a heading" in text and "old" not in text and text.endswith("tail\n")
+    assert (
+        "### Frag" in text
+        and "# not a heading" in text
+        and "old" not in text
+        and text.endswith("tail\n")
+    )
     update_block(res, "scaling", "table 1")
     update_block(res, "scaling", "table 2")
     text = res.read_text()
@@ -102,16 +117,33 @@ def quick_paper(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("paper") / "run"
     cmd = [sys.executable, str(ROOT / "eval" / "paper.py"), "preset=quick", f"hydra.run.dir={out}"]
     proc = subprocess.run(cmd, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, f"eval/paper.py failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
+    assert proc.returncode == 0, (
+        f"eval/paper.py failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
+    )
     return out
 
 
 def test_quick_paper_writes_every_figure_and_table(quick_paper: Path) -> None:
-    for name in ("fig7_training", "fig8_trajectories", "fig9_rbar_methods", "fig10_rbar_altitude", "beyond_rate_models"):
+    for name in (
+        "fig7_training",
+        "fig8_trajectories",
+        "fig9_rbar_methods",
+        "fig10_rbar_altitude",
+        "beyond_rate_models",
+    ):
         f = quick_paper / "figures" / f"{name}.png"
         assert f.is_file() and f.stat().st_size > 10_000, f
     md = (quick_paper / "results_paper.md").read_text()
-    for needle in ("SU-OI", "OU-RI", "OU-SI", "OU-OI (oracle)", "fixed altitude 300 m", "+19.9 %", "ordering", "coherent"):
+    for needle in (
+        "SU-OI",
+        "OU-RI",
+        "OU-SI",
+        "OU-OI (oracle)",
+        "fixed altitude 300 m",
+        "+19.9 %",
+        "ordering",
+        "coherent",
+    ):
         assert needle in md, needle
     assert (quick_paper / "marl_eval.json").is_file()
     assert list((quick_paper / "wandb").glob("offline-run-*")), "no offline wandb run"
@@ -136,9 +168,14 @@ def test_quick_paper_numbers_are_finite_and_match_the_per_slot_data(quick_paper:
     g = d["gains"]["ou_oi_oracle/su_oi"]["all"]["mean"]
     np.testing.assert_allclose(g, np.mean(obj["ou_oi_oracle"][0] / obj["su_oi"][0] - 1), rtol=1e-9)
     frac = d["learned_over_oracle"]["paper"]["mean"]
-    np.testing.assert_allclose(frac, np.mean(obj["ou_oi_learned"][:, 0] / obj["ou_oi_oracle"][0, 0]), rtol=1e-9)
+    np.testing.assert_allclose(
+        frac, np.mean(obj["ou_oi_learned"][:, 0] / obj["ou_oi_oracle"][0, 0]), rtol=1e-9
+    )
     # OI is optimal per slot: on the same trajectory it is never below SI or RI
-    mr = {k: np.asarray(d["min_rate_bps"][k]) for k in ("ou_oi_learned", "ou_si_learned", "ou_ri_learned")}
+    mr = {
+        k: np.asarray(d["min_rate_bps"][k])
+        for k in ("ou_oi_learned", "ou_si_learned", "ou_ri_learned")
+    }
     assert np.all(mr["ou_oi_learned"] >= mr["ou_si_learned"] * (1 - 1e-6))
     assert np.all(mr["ou_oi_learned"] >= mr["ou_ri_learned"] * (1 - 1e-6))
     for o in d["ordering"].values():
@@ -156,7 +193,11 @@ def test_quick_paper_learned_replay_equals_the_closed_loop_policy(quick_paper: P
     actor, tcfg = load_policy(d["policies"][0]["run"])
     cfg = tcfg.env.replace(assignment="exact", reward="minrate", layout="paper")
     res = rollout(Simulator(cfg, 1, seed=10_000), PolicyController(actor), seed=10_000)
-    np.testing.assert_allclose(np.asarray(d["min_rate_bps"]["ou_oi_learned"])[0, 0], res.min_rate[:, 0].numpy(), rtol=2e-3)
+    np.testing.assert_allclose(
+        np.asarray(d["min_rate_bps"]["ou_oi_learned"])[0, 0],
+        res.min_rate_bps[:, 0].numpy(),
+        rtol=2e-3,
+    )
 
 
 # ----------------------------------------------------------------------------------------
@@ -164,12 +205,30 @@ def test_quick_paper_learned_replay_equals_the_closed_loop_policy(quick_paper: P
 # ----------------------------------------------------------------------------------------
 def test_scaling_tiny_multirun_and_aggregate(tmp_path: Path) -> None:
     sweep = tmp_path / "sweep"
-    tiny = "train.overrides=['env.num_envs=4','collector.init_random_frames=160','network.hidden=32','optim.batch_size=32']"
-    cmd = [sys.executable, str(ROOT / "eval" / "scaling.py"), "-m", "point.n_uav=1,2", "point.n_train=4", "point.side=4",
-           "train.total_frames=320", tiny, "train.eval_every_batches=1", "eval.assign_slots=1", "eval.assign_repeats=1",
-           "eval.exact_time_limit_s=1", "eval.env_batch=8", f"hydra.sweep.dir={sweep}"]
+    tiny = (
+        "train.overrides=['env.num_envs=4','collector.init_random_frames=160',"
+        "'network.hidden=32','optim.batch_size=32']"
+    )
+    cmd = [
+        sys.executable,
+        str(ROOT / "eval" / "scaling.py"),
+        "-m",
+        "point.n_uav=1,2",
+        "point.n_train=4",
+        "point.side=4",
+        "train.total_frames=320",
+        tiny,
+        "train.eval_every_batches=1",
+        "eval.assign_slots=1",
+        "eval.assign_repeats=1",
+        "eval.exact_time_limit_s=1",
+        "eval.env_batch=8",
+        f"hydra.sweep.dir={sweep}",
+    ]
     proc = subprocess.run(cmd, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, f"eval/scaling.py failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
+    assert proc.returncode == 0, (
+        f"eval/scaling.py failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
+    )
     assert (sweep / "scaling_study.png").is_file() and (sweep / "scaling.md").is_file()
     rows = json.loads((sweep / "scaling.json").read_text())["rows"]
     assert sorted(r["n_uav"] for r in rows) == [1, 2]
@@ -183,6 +242,17 @@ def test_scaling_tiny_multirun_and_aggregate(tmp_path: Path) -> None:
     me = json.loads((sweep / "marl_eval.json").read_text())
     assert set(me["marl-irs-scaling"]) == {"1uav_4trains_16el", "2uav_4trains_16el"}
     # re-aggregation of the finished sweep, without publishing
-    proc = subprocess.run([sys.executable, str(ROOT / "eval" / "scaling.py"), f"aggregate={sweep}",
-                           f"hydra.run.dir={tmp_path / 'agg'}"], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "eval" / "scaling.py"),
+            f"aggregate={sweep}",
+            f"hydra.run.dir={tmp_path / 'agg'}",
+        ],
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -3,7 +3,6 @@ multirun with submitit_local; plus the config validation of the trainer."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -17,33 +16,35 @@ from hydra import compose, initialize_config_dir
 from marl_irs.config.validate import ConfigError
 from marl_irs.training.checkpoint import CheckpointMismatch
 from marl_irs.training.config import train_config_from_dict
+from marl_irs.training.launch import train_composed
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "train" / "sac.py"
 
 
-def _load_script():
-    spec = importlib.util.spec_from_file_location("train_sac_script", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-SAC = _load_script()
-
-
 def run_train(run_dir: Path, *overrides: str) -> dict:
-    """Run train/sac.py's training in-process on the composed config (``preset=quick``)."""
+    """Run train/sac.py's training (:func:`train_composed`) in-process on the composed config
+    (``preset=quick``)."""
     with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
         raw = compose("sac", overrides=["preset=quick", *overrides])
-    return SAC.train(raw, run_dir)
+    return train_composed(raw, run_dir)
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "WANDB_MODE": "offline", "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([sys.executable, str(SCRIPT), *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     if proc.returncode != 0:
-        raise AssertionError(f"train/sac.py failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
+        raise AssertionError(
+            f"train/sac.py failed ({proc.returncode}):\n"
+            f"{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}"
+        )
     return proc
 
 
@@ -86,7 +87,9 @@ def test_same_seed_gives_identical_results(batched_run: Path, tmp_path: Path) ->
     s1 = json.loads((batched_run / "summary.json").read_text())
     s2 = json.loads((again / "summary.json").read_text())
     timing = {"eval/wall_s"}
-    assert {k: v for k, v in s1["eval"].items() if k not in timing} == {k: v for k, v in s2["eval"].items() if k not in timing}
+    assert {k: v for k, v in s1["eval"].items() if k not in timing} == {
+        k: v for k, v in s2["eval"].items() if k not in timing
+    }
     other = tmp_path / "other"
     run_train(other, "logger=none", "seed=4")
     a, b = final_state(batched_run)["loss"], final_state(other)["loss"]
@@ -119,8 +122,15 @@ def test_checkpoint_of_another_config_is_refused(batched_run: Path, tmp_path: Pa
 
 def test_pettingzoo_backend_and_wandb_offline(tmp_path: Path) -> None:
     d = tmp_path / "pz"
-    run_train(d, "env.backend=pettingzoo", "env.num_envs=1", "logger=wandb", "collector.total_frames=32",
-              "collector.init_random_frames=8", "eval.every_batches=0")
+    run_train(
+        d,
+        "env.backend=pettingzoo",
+        "env.num_envs=1",
+        "logger=wandb",
+        "collector.total_frames=32",
+        "collector.init_random_frames=8",
+        "eval.every_batches=0",
+    )
     summary = json.loads((d / "summary.json").read_text())
     assert summary["finished"] and summary["frames"] >= 32
     assert list((d / "wandb").glob("offline-run-*")), "wandb offline run directory missing"
@@ -143,8 +153,17 @@ def test_tensorboard_logger_writes_events(tmp_path: Path) -> None:
 
 def test_multirun_submitit_local(tmp_path: Path) -> None:
     d = tmp_path / "multi"
-    run_cli("-m", "preset=quick", f"hydra.sweep.dir={d}", "logger=none", "seed=0,1", "hydra/launcher=submitit_local",
-            "hydra.launcher.timeout_min=10", "collector.total_frames=32", "eval.every_batches=0")
+    run_cli(
+        "-m",
+        "preset=quick",
+        f"hydra.sweep.dir={d}",
+        "logger=none",
+        "seed=0,1",
+        "hydra/launcher=submitit_local",
+        "hydra.launcher.timeout_min=10",
+        "collector.total_frames=32",
+        "eval.every_batches=0",
+    )
     summaries = sorted(d.rglob("summary.json"))
     assert len(summaries) == 2
     seeds = sorted(json.loads(p.read_text())["seed"] for p in summaries)

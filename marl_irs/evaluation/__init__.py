@@ -1,1 +1,2 @@
-"""Evaluation: the paper's methods, statistics, figures and reports (eval/paper.py, eval/scaling.py)."""
+"""Evaluation: the paper's methods, statistics, figures and reports (eval/paper.py,
+eval/scaling.py)."""

@@ -2,7 +2,8 @@
 
 ``docs/results.md`` is hand-written around marked blocks:
 
-* ``<!-- BEGIN include:docs/results_channel.md -->`` ... ``<!-- END include:docs/results_channel.md -->``:
+* ``<!-- BEGIN include:docs/results_channel.md -->`` ...
+  ``<!-- END include:docs/results_channel.md -->``:
   replaced by that fragment's current content, its headings shifted so the top one becomes
   level ``level`` (a subsection of results.md's section); the fragments stay where they are;
 * ``<!-- BEGIN <name> -->`` ... ``<!-- END <name> -->``: a generated block written by a script

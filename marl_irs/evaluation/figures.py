@@ -24,12 +24,17 @@ __all__ = [
 
 def rate_unit(values) -> tuple[float, str]:
     """A readable unit for rates ``values`` (bit/s): ``(divisor, name)``."""
-    arr = np.abs(np.asarray([v for v in np.ravel(np.asarray(values, dtype=float)) if np.isfinite(v)] or [1.0]))
+    arr = np.abs(
+        np.asarray(
+            [v for v in np.ravel(np.asarray(values, dtype=float)) if np.isfinite(v)] or [1.0]
+        )
+    )
     top = float(arr.max()) if arr.size else 1.0
     for div, name in ((1e9, "Gbit/s"), (1e6, "Mbit/s"), (1e3, "kbit/s")):
         if top >= div:
             return div, name
     return 1.0, "bit/s"
+
 
 _COLORS = {
     "SU-OI": "tab:gray",
@@ -72,14 +77,20 @@ def _steps_axis(ax) -> None:
     ax.xaxis.set_major_formatter(FuncFormatter(f))
 
 
-def band(curves: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def band(
+    curves: Sequence[tuple[np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Curves ``(x_i, y_i)`` of several seeds on their common x: ``(x, mean, min, max)`` per x
     over the seeds that logged that x (the figures draw the seed range; intervals are in the
     tables)."""
     xs = sorted({float(x) for c in curves for x in c[0]})
     m, lo, hi = [], [], []
     for x in xs:
-        vals = [float(y[np.argmin(np.abs(cx - x))]) for cx, y in curves if len(cx) and np.min(np.abs(cx - x)) < 1e-9]
+        vals = [
+            float(y[np.argmin(np.abs(cx - x))])
+            for cx, y in curves
+            if len(cx) and np.min(np.abs(cx - x)) < 1e-9
+        ]
         vals = [v for v in vals if np.isfinite(v)]
         m.append(float(np.mean(vals)) if vals else np.nan)
         lo.append(float(np.min(vals)) if vals else np.nan)
@@ -91,7 +102,9 @@ def _plot_band(ax, curves, label, color=None, scale=1.0):
     if not curves:
         return
     x, m, lo, hi = band(curves)
-    (line,) = ax.plot(x, m / scale, label=f"{label} (mean, range of {len(curves)} seeds)", color=color)
+    (line,) = ax.plot(
+        x, m / scale, label=f"{label} (mean, range of {len(curves)} seeds)", color=color
+    )
     if len(curves) > 1:
         ax.fill_between(x, lo / scale, hi / scale, color=line.get_color(), alpha=0.2, lw=0)
 
@@ -114,7 +127,13 @@ def fig7(
     _plot_band(a, convergence, "learned OU-OI", color=_COLORS["learned"], scale=div)
     styles = ["--", ":", "-.", (0, (1, 3))]
     for i, (name, v) in enumerate(references.items()):
-        a.axhline(v / div, ls=styles[i % len(styles)], color="k" if "oracle" in name else "0.5", lw=1, label=name)
+        a.axhline(
+            v / div,
+            ls=styles[i % len(styles)],
+            color="k" if "oracle" in name else "0.5",
+            lw=1,
+            label=name,
+        )
     a.set_xlabel("env-steps")
     _steps_axis(a)
     a.set_ylabel(f"Σ_k R̄(k) on the paper scenario [{uname}]")
@@ -129,7 +148,9 @@ def fig7(
     b.set_ylabel("time per slot [ms]")
     b.set_title("(b) assignment time vs reflectors", fontsize=10)
     if assignment_source:
-        b.text(0.01, 0.99, assignment_source, transform=b.transAxes, fontsize=6, va="top", wrap=True)
+        b.text(
+            0.01, 0.99, assignment_source, transform=b.transAxes, fontsize=6, va="top", wrap=True
+        )
     b.legend(fontsize=7)
     c = ax[1, 0]
     _plot_band(c, reward, "mean reward per env-step", color="tab:purple")
@@ -208,20 +229,30 @@ def fig8(path: str | Path, panels: Sequence[Mapping]) -> Path:
     return _save(fig, path)
 
 
-def rbar_figure(path: str | Path, panels: Sequence[tuple[str, Mapping[str, np.ndarray]]], suptitle: str = "",
-                log_row: bool = True) -> Path:
+def rbar_figure(
+    path: str | Path,
+    panels: Sequence[tuple[str, Mapping[str, np.ndarray]]],
+    suptitle: str = "",
+    log_row: bool = True,
+) -> Path:
     """R̄(k) over slots. Each panel ``(title, {label: [R, K]})``; R > 1 draws mean and range.
     ``log_row`` adds the same panels with a logarithmic y axis below (R̄ spans decades)."""
     plt = _plt()
     rows = 2 if log_row else 1
-    fig, axes = plt.subplots(rows, len(panels), figsize=(6.2 * len(panels), 4.0 * rows), squeeze=False)
+    fig, axes = plt.subplots(
+        rows, len(panels), figsize=(6.2 * len(panels), 4.0 * rows), squeeze=False
+    )
     div, uname = rate_unit(np.concatenate([np.ravel(y) for _, ser in panels for y in ser.values()]))
     for row in range(rows):
         for ax, (title, series) in zip(axes[row], panels):
             for label, y in series.items():
                 y = np.atleast_2d(np.asarray(y)) / div
                 k = np.arange(1, y.shape[1] + 1)
-                (line,) = ax.plot(k, y.mean(0), label=label + (f" (mean of {y.shape[0]})" if y.shape[0] > 1 else ""))
+                (line,) = ax.plot(
+                    k,
+                    y.mean(0),
+                    label=label + (f" (mean of {y.shape[0]})" if y.shape[0] > 1 else ""),
+                )
                 if y.shape[0] > 1:
                     ax.fill_between(k, y.min(0), y.max(0), color=line.get_color(), alpha=0.2, lw=0)
             ax.set_xlabel("slot k [s]")
@@ -238,8 +269,14 @@ def rbar_figure(path: str | Path, panels: Sequence[tuple[str, Mapping[str, np.nd
     return _save(fig, path)
 
 
-def beyond_figure(path: str | Path, variants: Sequence[str], methods: Sequence[str], values: np.ndarray, errors: np.ndarray | None = None,
-                  ylabel: str = "Σ_k R̄(k) / OU-OI (oracle), same model and scenario") -> Path:
+def beyond_figure(
+    path: str | Path,
+    variants: Sequence[str],
+    methods: Sequence[str],
+    values: np.ndarray,
+    errors: np.ndarray | None = None,
+    ylabel: str = "Σ_k R̄(k) / OU-OI (oracle), same model and scenario",
+) -> Path:
     """Grouped bars: ``values [V, Mth]`` per rate-model variant and method."""
     plt = _plt()
     v_n, m_n = values.shape
@@ -247,7 +284,14 @@ def beyond_figure(path: str | Path, variants: Sequence[str], methods: Sequence[s
     w = 0.8 / m_n
     for j, name in enumerate(methods):
         xs = np.arange(v_n) + (j - (m_n - 1) / 2) * w
-        ax.bar(xs, values[:, j], w, label=name, yerr=None if errors is None else errors[:, j], capsize=2)
+        ax.bar(
+            xs,
+            values[:, j],
+            w,
+            label=name,
+            yerr=None if errors is None else errors[:, j],
+            capsize=2,
+        )
     ax.set_xticks(np.arange(v_n))
     ax.set_xticklabels(variants, fontsize=8)
     ax.set_ylabel(ylabel, fontsize=9)
@@ -267,14 +311,19 @@ def scaling_figure(path: str | Path, rows: Sequence[Mapping]) -> Path:
     keys = sorted({(r["n_train"], r["n_elements_per_uav"]) for r in rows})
     uavs = sorted({r["n_uav"] for r in rows})
     for i, (m, n_el) in enumerate(keys):
-        sel = sorted((r for r in rows if r["n_train"] == m and r["n_elements_per_uav"] == n_el), key=lambda r: r["n_uav"])
+        sel = sorted(
+            (r for r in rows if r["n_train"] == m and r["n_elements_per_uav"] == n_el),
+            key=lambda r: r["n_uav"],
+        )
         u = [r["n_uav"] for r in sel]
         lab = f"M={m} trains, N={n_el}/UAV"
         c = f"C{i}"
         ax[0, 0].plot(u, [r["learned_over_best"] for r in sel], "o-", color=c, label=lab)
         ax[0, 1].plot(u, [r["env_steps_per_s"] for r in sel], "o-", color=c, label=lab)
         ax[1, 0].plot(u, [r["assign_ms"]["fast"] for r in sel], "o-", color=c, label=lab + " fast")
-        ax[1, 0].plot(u, [r["assign_ms"]["exact"] for r in sel], "s--", color=c, label=lab + " exact")
+        ax[1, 0].plot(
+            u, [r["assign_ms"]["exact"] for r in sel], "s--", color=c, label=lab + " exact"
+        )
         styles = ["-", "--", ":", "-."]
         for j, r in enumerate(sel):
             cv = r.get("curve")
@@ -282,8 +331,13 @@ def scaling_figure(path: str | Path, rows: Sequence[Mapping]) -> Path:
             if not cv or best <= 0:
                 continue
             t = np.asarray(cv[0], dtype=float) / max(1, r["train_frames"]) * r["train_wall_s"]
-            ax[1, 1].plot(t, np.asarray(cv[1], dtype=float) / best, styles[j % len(styles)], color=c,
-                          label=f"{r['n_uav']} UAV, M={m}, N={n_el}")
+            ax[1, 1].plot(
+                t,
+                np.asarray(cv[1], dtype=float) / best,
+                styles[j % len(styles)],
+                color=c,
+                label=f"{r['n_uav']} UAV, M={m}, N={n_el}",
+            )
     ax[0, 0].axhline(1.0, color="k", lw=0.8, ls=":")
     ax[0, 0].set_ylabel("learned Σ R̄ / best controller")
     ax[0, 0].set_title("(a) learned policy vs best controller (paper layout)")

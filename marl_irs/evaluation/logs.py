@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["available_scalars", "read_scalar", "read_summary", "scalar_dir"]
+__all__ = ["read_scalar", "read_summary", "scalar_dir"]
 
 
 def scalar_dir(run_dir: str | Path) -> Path:
@@ -20,13 +20,10 @@ def scalar_dir(run_dir: str | Path) -> Path:
     logs = Path(run_dir) / "logs"
     found = sorted(logs.glob("*/scalars")) if logs.is_dir() else []
     if not found:
-        raise FileNotFoundError(f"{run_dir}: no CSV scalars under logs/*/scalars (train with logger=csv)")
+        raise FileNotFoundError(
+            f"{run_dir}: no CSV scalars under logs/*/scalars (train with logger=csv)"
+        )
     return found[0]
-
-
-def available_scalars(run_dir: str | Path) -> list[str]:
-    root = scalar_dir(run_dir)
-    return sorted(str(p.relative_to(root).with_suffix("")) for p in root.rglob("*.csv"))
 
 
 def read_scalar(run_dir: str | Path, name: str) -> tuple[np.ndarray, np.ndarray]:

@@ -101,13 +101,16 @@ class ScenarioSet:
             float(y + rng.uniform(-self.jitter_bs_m, self.jitter_bs_m)),
             float(z),
         )
-        train = dataclasses.replace(cfg.train, track=tuple(track), start_s_m=tuple(starts), direction=tuple(direction))
+        train = dataclasses.replace(
+            cfg.train, track=tuple(track), start_s_m=tuple(starts), direction=tuple(direction)
+        )
         return cfg.replace(bs_m=bs, train=train)
 
     def describe(self) -> str:
         return (
-            f"scenario seeds {list(self.seeds)}: seed 0 = the fixed paper scenario, seed j >= 1 = train starts "
-            f"jittered by U(±{self.jitter_train_m:g} m) along the track and the BS by U(±{self.jitter_bs_m:g} m) in x, y"
+            f"scenario seeds {list(self.seeds)}: seed 0 = the fixed paper scenario, seed j >= 1 "
+            f"= train starts jittered by U(±{self.jitter_train_m:g} m) along the track and the "
+            f"BS by U(±{self.jitter_bs_m:g} m) in x, y"
         )
 
 
@@ -129,7 +132,9 @@ class ReplayController(Controller):
         if p.dim() == 3:
             p = p.unsqueeze(1)
         if p.dim() != 4 or p.shape[-1] != 3:
-            raise ValueError(f"positions must be [K+1, U, 3] or [K+1, B, U, 3], got {tuple(p.shape)}")
+            raise ValueError(
+                f"positions must be [K+1, U, 3] or [K+1, B, U, 3], got {tuple(p.shape)}"
+            )
         self.positions = p
 
     def act(self, sim: Simulator) -> Tensor:
@@ -180,7 +185,15 @@ def paper_methods(ri_plan: str = "equal", ri_draw_row: bool = True) -> tuple[Met
         MethodSpec("ou_oi_oracle", "OU-OI (oracle)", "oracle:fast", "OI", "oracle"),
     ]
     if ri_draw_row:
-        rows.append(MethodSpec(f"ou_ri_oracle_{other}", f"OU-RI (oracle traj. planned with {other})", f"oracle:{other}", "RI", "oracle"))
+        rows.append(
+            MethodSpec(
+                f"ou_ri_oracle_{other}",
+                f"OU-RI (oracle traj. planned with {other})",
+                f"oracle:{other}",
+                "RI",
+                "oracle",
+            )
+        )
     rows.append(MethodSpec("random_oi", "random policy, OI", "random", "OI", "baseline"))
     return tuple(rows)
 
@@ -190,11 +203,19 @@ PAPER_METHODS: tuple[MethodSpec, ...] = paper_methods()
 
 def fixed_altitude_methods(altitudes: Iterable[float]) -> tuple[MethodSpec, ...]:
     """Fig. 10's fixed-altitude baselines (optimised horizontal path, OI)."""
-    return tuple(MethodSpec(f"fa{int(h)}_oi", f"fixed altitude {h:g} m, OI", f"fa:{float(h):g}", "OI", "oracle") for h in altitudes)
+    return tuple(
+        MethodSpec(
+            f"fa{int(h)}_oi", f"fixed altitude {h:g} m, OI", f"fa:{float(h):g}", "OI", "oracle"
+        )
+        for h in altitudes
+    )
 
 
 def method_table(
-    altitudes: Iterable[float] = (100.0, 200.0, 300.0), learned: bool = True, ri_plan: str = "equal", ri_draw_row: bool = True
+    altitudes: Iterable[float] = (100.0, 200.0, 300.0),
+    learned: bool = True,
+    ri_plan: str = "equal",
+    ri_draw_row: bool = True,
 ) -> tuple[MethodSpec, ...]:
     """All methods of the paper report (the learned ones only if there is a policy)."""
     ms = paper_methods(ri_plan, ri_draw_row) + fixed_altitude_methods(altitudes)
@@ -267,7 +288,11 @@ def build_trajectories(
             for actor in actors:
                 row = []
                 for s in scenarios.seeds:
-                    sim = Simulator(scenarios.config(cfg, s).replace(assignment=fly_assignment), 1, seed=SCORE_SEED_OFFSET + s)
+                    sim = Simulator(
+                        scenarios.config(cfg, s).replace(assignment=fly_assignment),
+                        1,
+                        seed=SCORE_SEED_OFFSET + s,
+                    )
                     row.append(_positions_of(sim, _policy_controller(actor), SCORE_SEED_OFFSET + s))
                 per_r.append(row)
         else:
@@ -306,18 +331,18 @@ def build_trajectories(
 class EvalResult:
     """Per-slot ``R̄(k)`` of every method: ``min_rate[key]`` is ``[R, S, K]`` (bit/s).
 
-    ``objective[key]`` = ``Σ_k R̄(k)`` ``[R, S]``; ``rates[key]`` ``[R, S, K, M]``.
+    ``objective[key]`` = ``Σ_k R̄(k)`` ``[R, S]``; ``rates_bps[key]`` ``[R, S, K, M]``.
     """
 
     cfg: EnvConfig
     scenarios: ScenarioSet
     methods: tuple[MethodSpec, ...]
-    min_rate: dict[str, np.ndarray]
-    rates: dict[str, np.ndarray]
+    min_rate_bps: dict[str, np.ndarray]
+    rates_bps: dict[str, np.ndarray]
     trajectories: TrajectorySet
 
     def objective(self, key: str) -> np.ndarray:
-        return self.min_rate[key].sum(-1)
+        return self.min_rate_bps[key].sum(-1)
 
     def spec(self, key: str) -> MethodSpec:
         for m in self.methods:
@@ -329,17 +354,19 @@ class EvalResult:
         return {
             "methods": [dataclasses.asdict(m) for m in self.methods],
             "scenario_seeds": list(self.scenarios.seeds),
-            "min_rate_bps": {k: v.tolist() for k, v in self.min_rate.items()},
+            "min_rate_bps": {k: v.tolist() for k, v in self.min_rate_bps.items()},
         }
 
 
-def score_positions(cfg: EnvConfig, positions: np.ndarray, assignment: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def score_positions(
+    cfg: EnvConfig, positions: np.ndarray, assignment: str, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
     """``R̄(k)`` ``[K]`` and rates ``[K, M]`` of recorded positions ``[K+1, U, 3]`` replayed on
     ``cfg`` (paper layout) with ``assignment``."""
     c = cfg.replace(assignment=assignment, reward="minrate")
     sim = Simulator(c, 1, seed=seed, dtype=torch.float64)
     res = rollout(sim, ReplayController(positions), seed=seed)
-    return res.min_rate[:, 0].numpy(), res.rates[:, 0].numpy()
+    return res.min_rate_bps[:, 0].numpy(), res.rates_bps[:, 0].numpy()
 
 
 def score_methods(
@@ -355,18 +382,20 @@ def score_methods(
     CP-SAT per slot is too slow, as on the 1024-element realistic preset)."""
     amap = {**ASSIGNMENT_OF, **(assignment_of or {})}
     mins: dict[str, np.ndarray] = {}
-    rates: dict[str, np.ndarray] = {}
+    rates_bps: dict[str, np.ndarray] = {}
     for m in methods:
         pos = trajectories.positions[m.trajectory]  # [R, S, K+1, U, 3]
         rr, ra = [], []
         for r in range(pos.shape[0]):
             row_m, row_r = [], []
             for j, s in enumerate(scenarios.seeds):
-                mr, rt = score_positions(scenarios.config(cfg, s), pos[r, j], amap[m.scheme], SCORE_SEED_OFFSET + s)
+                mr, rt = score_positions(
+                    scenarios.config(cfg, s), pos[r, j], amap[m.scheme], SCORE_SEED_OFFSET + s
+                )
                 row_m.append(mr)
                 row_r.append(rt)
             rr.append(np.stack(row_m))
             ra.append(np.stack(row_r))
         mins[m.key] = np.stack(rr)
-        rates[m.key] = np.stack(ra)
-    return EvalResult(cfg, scenarios, tuple(methods), mins, rates, trajectories)
+        rates_bps[m.key] = np.stack(ra)
+    return EvalResult(cfg, scenarios, tuple(methods), mins, rates_bps, trajectories)

@@ -26,6 +26,7 @@ __all__ = [
     "gain",
     "method_summary",
     "ordering",
+    "result_statistics",
     "markdown_table",
     "marl_eval_json",
     "marl_eval_runs",
@@ -49,7 +50,8 @@ def fmt_rate(x: float) -> str:
 def _ci_str(ci: CI, unit_div: float = 1.0, digits: int = 1) -> str:
     if ci.n == 1 or ci.hi == ci.lo:
         return f"{ci.mean / unit_div:.{digits}f}"
-    return f"{ci.mean / unit_div:.{digits}f} [{ci.lo / unit_div:.{digits}f}, {ci.hi / unit_div:.{digits}f}]"
+    m, lo, hi = ci.mean / unit_div, ci.lo / unit_div, ci.hi / unit_div
+    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
 def method_summary(res: EvalResult) -> dict[str, dict]:
@@ -111,27 +113,100 @@ def ordering(res: EvalResult, chain: Sequence[str], scenario: int | None = None)
     links = []
     for a, b in zip(chain[:-1], chain[1:]):
         ci = _diff(res, a, b, scenario)
-        links.append({
-            "a": a, "b": b, "diff": ci.to_dict(),
-            "holds": ci.mean >= 0, "significant": ci.n > 1 and ci.lo > 0,
-            "reversed": ci.n > 1 and ci.hi < 0, "single_value": ci.n == 1,
-        })
-    means = {k: float(res.objective(k)[:, scenario].mean() if scenario is not None else res.objective(k).mean()) for k in chain}
+        links.append(
+            {
+                "a": a,
+                "b": b,
+                "diff": ci.to_dict(),
+                "holds": ci.mean >= 0,
+                "significant": ci.n > 1 and ci.lo > 0,
+                "reversed": ci.n > 1 and ci.hi < 0,
+                "single_value": ci.n == 1,
+            }
+        )
+    means = {
+        k: float(
+            res.objective(k)[:, scenario].mean()
+            if scenario is not None
+            else res.objective(k).mean()
+        )
+        for k in chain
+    }
     observed = sorted(chain, key=lambda k: -means[k])
-    return {"chain": list(chain), "links": links, "reproduced": all(x["holds"] for x in links),
-            "observed_order": observed, "means": means}
+    return {
+        "chain": list(chain),
+        "links": links,
+        "reproduced": all(x["holds"] for x in links),
+        "observed_order": observed,
+        "means": means,
+    }
 
 
-def markdown_table(summary: Mapping[str, dict], unit: tuple[float, str], n_scen: int, extra_cols: Mapping[str, Mapping[str, str]] | None = None) -> str:
+def _plus_one(ci: CI) -> dict:
+    """A gain's interval as a fraction (``gain + 1``)."""
+    return {**ci.to_dict(), "mean": ci.mean + 1, "lo": ci.lo + 1, "hi": ci.hi + 1}
+
+
+def result_statistics(res: EvalResult) -> dict:
+    """Gains, the paper's ordering, learned / oracle fraction and every method relative to the
+    oracle OU-OI, of one evaluation (paper scenario and all scenarios)."""
+    has_learned = any(m.trajectory == "learned" for m in res.methods)
+    pairs = [("oracle", "ou_oi_oracle", "su_oi"), ("oracle", "ou_oi_oracle", "ou_si_oracle")]
+    if has_learned:
+        pairs = [
+            ("learned", "ou_oi_learned", "su_oi"),
+            ("learned", "ou_oi_learned", "ou_si_learned"),
+            ("learned", "ou_oi_learned", "ou_si_oracle"),
+        ] + pairs
+    gains = {
+        f"{a}/{b}": {
+            "reading": reading,
+            "paper": gain(res, a, b, 0).to_dict(),
+            "all": gain(res, a, b).to_dict(),
+        }
+        for reading, a, b in pairs
+    }
+    chains = {"oracle": ["ou_oi_oracle", "ou_si_oracle", "su_oi", "ou_ri_oracle"]}
+    if has_learned:
+        chains["learned"] = ["ou_oi_learned", "ou_si_learned", "su_oi", "ou_ri_learned"]
+    orders = {
+        reading: {"paper": ordering(res, chain, 0), "all": ordering(res, chain)}
+        for reading, chain in chains.items()
+    }
+    frac = {}
+    if has_learned:  # gain -> fraction
+        frac = {
+            "paper": _plus_one(gain(res, "ou_oi_learned", "ou_oi_oracle", 0)),
+            "all": _plus_one(gain(res, "ou_oi_learned", "ou_oi_oracle")),
+        }
+    # paired ratio to the same scenario's oracle OU-OI
+    rel = {m.key: _plus_one(gain(res, m.key, "ou_oi_oracle")) for m in res.methods}
+    return {
+        "gains": gains,
+        "ordering": orders,
+        "learned_over_oracle": frac,
+        "relative_to_oracle": rel,
+    }
+
+
+def markdown_table(
+    summary: Mapping[str, dict],
+    unit: tuple[float, str],
+    n_scen: int,
+    extra_cols: Mapping[str, Mapping[str, str]] | None = None,
+) -> str:
     """Markdown table: per method the paper-scenario value and the all-scenario mean [95 % CI]."""
     div, uname = unit
     cols = list((extra_cols or {}).keys())
-    head = f"| method | trajectory | assignment | Σ_k R̄(k), paper scenario [{uname}] | Σ_k R̄(k), {n_scen} scenarios [{uname}] |"
+    head = (
+        f"| method | trajectory | assignment | Σ_k R̄(k), paper scenario [{uname}] "
+        f"| Σ_k R̄(k), {n_scen} scenarios [{uname}] |"
+    )
     head += "".join(f" {c} |" for c in cols)
     lines = [head, "|" + " --- |" * (5 + len(cols))]
     for key, s in summary.items():
-        p = CI(**{k: s["paper"][k] for k in ("mean", "lo", "hi", "n", "std")})
-        a = CI(**{k: s["all"][k] for k in ("mean", "lo", "hi", "n", "std")})
+        p = CI.from_dict(s["paper"])
+        a = CI.from_dict(s["all"])
         ptxt = _ci_str(p, div, 2) + (f" (n={p.n})" if p.n > 1 else "")
         atxt = _ci_str(a, div, 2) + f" (n={a.n})"
         row = f"| {s['label']} | {s['trajectory']} | {s['assignment']} | {ptxt} | {atxt} |"
@@ -175,7 +250,8 @@ def marl_eval_json(
     path: str | Path,
     env_name: str,
     tasks: Mapping[str, Mapping[str, Sequence[Sequence[float]]]],
-    curves: Mapping[str, Mapping[str, Sequence[tuple[Sequence[float], Sequence[float]]]]] | None = None,
+    curves: Mapping[str, Mapping[str, Sequence[tuple[Sequence[float], Sequence[float]]]]]
+    | None = None,
     metric: str = "return",
 ) -> Path:
     """Write the marl-eval raw-data format::
@@ -186,7 +262,9 @@ def marl_eval_json(
     ``tasks[task][alg][r]``: final values of run ``r``; ``curves[task][alg][r]``: its training
     curve (see :func:`marl_eval_runs`).
     """
-    data = {env_name: {t: marl_eval_runs(a, (curves or {}).get(t), metric) for t, a in tasks.items()}}
+    data = {
+        env_name: {t: marl_eval_runs(a, (curves or {}).get(t), metric) for t, a in tasks.items()}
+    }
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data, indent=1))
@@ -217,8 +295,15 @@ def log_wandb(
     directory.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("WANDB_SILENT", "true")
     try:
-        run = wandb.init(project=project, name=name, job_type=job_type, dir=str(directory), mode="offline",
-                         config=dict(config), reinit=True)
+        run = wandb.init(
+            project=project,
+            name=name,
+            job_type=job_type,
+            dir=str(directory),
+            mode="offline",
+            config=dict(config),
+            reinit=True,
+        )
         for k, v in summary.items():
             run.summary[k] = v
         for tname, (cols, rows) in tables.items():

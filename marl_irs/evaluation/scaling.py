@@ -7,7 +7,8 @@ layout. Per point (:func:`run_point`):
   random actions, the ``fast`` assignment that training uses);
 * assignment time of one slot (all UAVs' elements jointly), ``exact`` and ``fast``, on the
   paper scenario's instances (:func:`marl_irs.evaluation.timing.assignment_times`);
-* a SAC policy trained by ``train/sac.py`` (``logger=csv``; budget ``train.total_frames``);
+* a SAC policy trained as ``train/sac.py`` does (:func:`marl_irs.training.launch.train_runs`,
+  ``logger=csv``; budget ``train.total_frames``);
 * ``Σ_k R̄(k)`` on the paper scenario of the learned policy and the controllers (static SU,
   greedy lookahead, random, and the DP oracle up to ``oracle_max_uav`` UAVs), all with
   ``eval.assignment`` (``fast`` by default: ``exact`` CP-SAT on 800 x 16 instances would
@@ -30,10 +31,7 @@ import dataclasses
 import json
 import logging
 import math
-import os
 import shutil
-import subprocess
-import sys
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -43,11 +41,10 @@ import torch
 
 from marl_irs.config import EnvConfig
 from marl_irs.evaluation.logs import read_scalar, read_summary
+from marl_irs.evaluation.machine import ROOT, machine_info
+from marl_irs.evaluation.runs import is_finished
 
 log = logging.getLogger(__name__)
-
-ROOT = Path(__file__).resolve().parents[2]
-TRAIN_SCRIPT = ROOT / "train" / "sac.py"
 
 __all__ = ["AggregateCallback", "aggregate", "point_config", "run_point"]
 
@@ -56,33 +53,38 @@ def point_config(n_uav: int, n_train: int, side: int, base: EnvConfig | None = N
     """The paper layout with ``n_uav`` UAVs of ``side x side`` elements and ``n_train`` trains."""
     base = base or EnvConfig()
     ch = dataclasses.replace(base.channel, nx=int(side), ny=int(side))
-    return base.replace(n_uav=int(n_uav), n_train=int(n_train), channel=ch, layout="paper", reward="minrate")
+    return base.replace(
+        n_uav=int(n_uav), n_train=int(n_train), channel=ch, layout="paper", reward="minrate"
+    )
 
 
 def _train(point: Mapping, opts: Mapping, run_dir: Path, threads: int) -> dict:
-    t = opts.get("train") or {}
-    if (run_dir / "summary.json").is_file() and (run_dir / "policy.pt").is_file():
+    """The point's training run (reused when finished); returns its summary."""
+    if is_finished(run_dir):
         return read_summary(run_dir)
+    from marl_irs.training.launch import train_runs
+
+    t = opts.get("train") or {}
+    side = point["side"]
     ov = [
-        f"env.n_uav={point['n_uav']}", f"env.n_train={point['n_train']}", f"env.channel.nx={point['side']}",
-        f"env.channel.ny={point['side']}", f"collector.total_frames={int(t.get('total_frames', 100_000))}",
-        f"seed={int(t.get('seed', 0))}", f"eval.assignment={(opts.get('eval') or {}).get('assignment', 'fast')}",
-        "eval.oracle=false", "eval.figure=false", "eval.random_scenarios=0",
-        f"eval.every_batches={int(t.get('eval_every_batches', 2))}", "checkpoint.every_batches=0",
-        "logger=csv", "logger.progress=false", f"threads={threads}", f"hydra.run.dir={run_dir}",
+        f"env.n_uav={point['n_uav']}",
+        f"env.n_train={point['n_train']}",
+        f"env.channel.nx={side}",
+        f"env.channel.ny={side}",
+        f"collector.total_frames={int(t.get('total_frames', 100_000))}",
+        f"seed={int(t.get('seed', 0))}",
+        f"eval.assignment={(opts.get('eval') or {}).get('assignment', 'fast')}",
+        "eval.oracle=false",
+        "eval.figure=false",
+        "eval.random_scenarios=0",
+        f"eval.every_batches={int(t.get('eval_every_batches', 2))}",
+        "checkpoint.every_batches=0",
+        "logger=csv",
+        "logger.progress=false",
+        f"threads={threads}",
         *list(t.get("overrides") or []),
     ]
-    env = {**os.environ, "WANDB_MODE": "offline", "PYTHONUNBUFFERED": "1"}
-    if threads:
-        env["OMP_NUM_THREADS"] = str(threads)
-    cmd = [sys.executable, str(TRAIN_SCRIPT), *ov]
-    log.info("training: %s", " ".join(cmd))
-    run_dir.parent.mkdir(parents=True, exist_ok=True)
-    with open(f"{run_dir}.log", "w") as fh:
-        rc = subprocess.run(cmd, cwd=ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT).returncode
-    if rc != 0:
-        raise RuntimeError(f"train/sac.py failed (exit {rc}); see {run_dir}.log")
-    return read_summary(run_dir)
+    return train_runs([(run_dir, ov)], jobs=1, threads=threads)[0]
 
 
 def _objective(cfg: EnvConfig, controller, seed: int = 0) -> tuple[float, list[float]]:
@@ -91,7 +93,7 @@ def _objective(cfg: EnvConfig, controller, seed: int = 0) -> tuple[float, list[f
 
     sim = Simulator(cfg, 1, seed=seed)
     r = rollout(sim, controller, seed=seed)
-    return float(r.objective[0]), r.min_rate[:, 0].tolist()
+    return float(r.objective[0]), r.min_rate_bps[:, 0].tolist()
 
 
 def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
@@ -114,12 +116,23 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
     ev = opts.get("eval") or {}
     cfg = point_config(point["n_uav"], point["n_train"], point["side"])
     t_all = time.perf_counter()
-    res: dict[str, Any] = {"n_uav": cfg.n_uav, "n_train": cfg.n_train, "side": int(point["side"]),
-                           "n_elements_per_uav": cfg.channel.n_elements, "n_elements": cfg.n_elements}
+    res: dict[str, Any] = {
+        "n_uav": cfg.n_uav,
+        "n_train": cfg.n_train,
+        "side": int(point["side"]),
+        "n_elements_per_uav": cfg.channel.n_elements,
+        "n_elements": cfg.n_elements,
+    }
     # throughput and assignment time
     res["env_steps_per_s"] = env_steps_per_s(cfg, int(ev.get("env_batch", 64)))
-    at = assignment_times(cfg, sides=(int(point["side"]),), methods=("exact", "fast"), n_slots=int(ev.get("assign_slots", 5)),
-                          repeats=int(ev.get("assign_repeats", 2)), time_limit_s=float(ev.get("exact_time_limit_s", 10.0)))
+    at = assignment_times(
+        cfg,
+        sides=(int(point["side"]),),
+        methods=("exact", "fast"),
+        n_slots=int(ev.get("assign_slots", 5)),
+        repeats=int(ev.get("assign_repeats", 2)),
+        time_limit_s=float(ev.get("exact_time_limit_s", 10.0)),
+    )
     res["assign_ms"] = {m: 1e3 * v[0] for m, v in at["seconds"].items()}
     res["assign_max_ms"] = {m: 1e3 * v[0] for m, v in at["max_seconds"].items()}
     res["exact_certified_fraction"] = at["optimal_fraction"][0]
@@ -133,7 +146,11 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
     # evaluation
     ecfg = cfg.replace(assignment=str(ev.get("assignment", "fast")))
     actor, _ = load_policy(run_dir)
-    ctrl: dict[str, Any] = {"static": StaticController(), "greedy": GreedyController(), "random": RandomController(seed=0)}
+    ctrl: dict[str, Any] = {
+        "static": StaticController(),
+        "greedy": GreedyController(),
+        "random": RandomController(seed=0),
+    }
     if cfg.n_uav <= int(ev.get("oracle_max_uav", 1)):
         ctrl["oracle"] = OracleController(method="fast")
     scores: dict[str, float] = {}
@@ -146,11 +163,15 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
     res["objective_bps"] = scores
     res["min_rate_bps"] = per_slot
     res["controller_eval_s"] = ctrl_s
-    best_name = max((k for k in scores if k not in ("learned", "oracle", "random")), key=lambda k: scores[k])
+    best_name = max(
+        (k for k in scores if k not in ("learned", "oracle", "random")), key=lambda k: scores[k]
+    )
     best = scores[best_name]
     res["best_controller"] = best_name
     res["learned_over_best"] = scores["learned"] / best if best > 0 else math.nan
-    res["learned_over_oracle"] = scores["learned"] / scores["oracle"] if scores.get("oracle", 0) > 0 else None
+    res["learned_over_oracle"] = (
+        scores["learned"] / scores["oracle"] if scores.get("oracle", 0) > 0 else None
+    )
     frac = float(ev.get("target_fraction", 0.9))
     res["target_fraction"] = frac
     try:
@@ -196,7 +217,11 @@ def _sweep_command(sweep_dir: Path) -> str | None:
 
         ov = OmegaConf.load(path).hydra.overrides
         task = list(ov.task)
-        hyd = [o for o in ov.hydra if o.startswith(("hydra.sweep.", "hydra/launcher", "hydra.launcher"))]
+        hyd = [
+            o
+            for o in ov.hydra
+            if o.startswith(("hydra.sweep.", "hydra/launcher", "hydra.launcher"))
+        ]
     except Exception:  # noqa: BLE001 - provenance only
         return None
     return " ".join(["python eval/scaling.py -m", *task, *hyd])
@@ -205,28 +230,38 @@ def _sweep_command(sweep_dir: Path) -> str | None:
 def table(rows: list[dict]) -> str:
     from marl_irs.evaluation.report import fmt_rate
 
-    head = ("| UAVs | trains | elements/UAV | learned Σ R̄ | static | greedy | oracle | learned / best | env-steps/s | "
-            "assign fast [ms] | assign exact [ms] (certified) | train frames | train wall [s] | time to target [s] |")
+    head = (
+        "| UAVs | trains | elements/UAV | learned Σ R̄ | static | greedy | oracle | learned / best "
+        "| env-steps/s | assign fast [ms] | assign exact [ms] (certified) | train frames "
+        "| train wall [s] | time to target [s] |"
+    )
     lines = [head, "|" + " --- |" * 14]
     for r in rows:
         o = r["objective_bps"]
+        oracle = fmt_rate(o["oracle"]) if "oracle" in o else "–"
+        certified = 100 * r["exact_certified_fraction"]
         lines.append(
-            f"| {r['n_uav']} | {r['n_train']} | {r['n_elements_per_uav']} | {fmt_rate(o['learned'])} | {fmt_rate(o['static'])} | "
-            f"{fmt_rate(o['greedy'])} | {fmt_rate(o['oracle']) if 'oracle' in o else '–'} | {_fmt(r['learned_over_best'])} "
-            f"({r['best_controller']}) | {r['env_steps_per_s']:.0f} | {r['assign_ms']['fast']:.2f} | "
-            f"{r['assign_ms']['exact']:.2f} ({100 * r['exact_certified_fraction']:.0f} %) | {r['train_frames']} | "
+            f"| {r['n_uav']} | {r['n_train']} | {r['n_elements_per_uav']} | "
+            f"{fmt_rate(o['learned'])} | {fmt_rate(o['static'])} | {fmt_rate(o['greedy'])} | "
+            f"{oracle} | {_fmt(r['learned_over_best'])} ({r['best_controller']}) | "
+            f"{r['env_steps_per_s']:.0f} | {r['assign_ms']['fast']:.2f} | "
+            f"{r['assign_ms']['exact']:.2f} ({certified:.0f} %) | {r['train_frames']} | "
             f"{r['train_wall_s']:.0f} | {_fmt(r['time_to_target_s'])} |"
         )
     return "\n".join(lines)
 
 
-def aggregate(sweep_dir: str | Path, command: str = "", publish: bool = False, prefix: str = "scaling_",
-              wandb: bool = True) -> dict:
+def aggregate(
+    sweep_dir: str | Path,
+    command: str = "",
+    publish: bool = False,
+    prefix: str = "scaling_",
+    wandb: bool = True,
+) -> dict:
     """Collect every ``point.json`` under ``sweep_dir``: ``scaling.json``, ``scaling.md``, the
     figure and ``marl_eval.json``; with ``publish`` also docs/figures/ and docs/results.md."""
     from marl_irs.evaluation import figures as F
     from marl_irs.evaluation.docs import update_block
-    from marl_irs.evaluation.paper import machine_info
     from marl_irs.evaluation.report import log_wandb, marl_eval_json
 
     sweep_dir = Path(sweep_dir)
@@ -238,44 +273,88 @@ def aggregate(sweep_dir: str | Path, command: str = "", publish: bool = False, p
     fig = F.scaling_figure(sweep_dir / "scaling_study.png", rows)
     frac = rows[0].get("target_fraction", 0.9)
     total_s = sum(r.get("point_wall_s", 0.0) for r in rows)
-    md = "\n".join([
-        f"Generated by `{sweep_cmd or 'python eval/scaling.py -m'}`"
-        + (f" (aggregated by `{command}`)" if command and command != sweep_cmd else "")
-        + f" on {info['date']}; machine: {info['cpu']}, "
-        f"{info['cores']} cores, {info['torch_threads']} torch thread(s), torch {info['torch']}; "
-        f"{len(rows)} points, {total_s / 60:.1f} min of job time in all.",
-        "",
-        f"![scaling](figures/{fig.name})",
-        "",
-        table(rows),
-        "",
-        "Σ R̄ = Σ_k R̄(k) on the paper layout (one episode, `fast` assignment for every method); learned / best = "
-        "learned over the best of static and greedy; oracle only where computed (DP, 1 UAV). env-steps/s: "
-        "Simulator, batch 64, random actions, fast assignment. Assignment time: median per slot of the paper "
-        "scenario's instances (all elements of all UAVs jointly); exact = marl_irs.assignment.solve with the env's "
-        "rel_gap (certified share in brackets). Time to target: first training evaluation at ≥ "
-        f"{frac:.0%} of the best controller, as wall time at the run's average rate; – = not reached in the budget.",
-    ])
+    md = "\n".join(
+        [
+            f"Generated by `{sweep_cmd or 'python eval/scaling.py -m'}`"
+            + (f" (aggregated by `{command}`)" if command and command != sweep_cmd else "")
+            + f" on {info['date']}; machine: {info['cpu']}, "
+            f"{info['cores']} cores, {info['torch_threads']} torch thread(s), "
+            f"torch {info['torch']}; "
+            f"{len(rows)} points, {total_s / 60:.1f} min of job time in all.",
+            "",
+            f"![scaling](figures/{fig.name})",
+            "",
+            table(rows),
+            "",
+            "Σ R̄ = Σ_k R̄(k) on the paper layout (one episode, `fast` assignment for every "
+            "method); learned / best = learned over the best of static and greedy; oracle only "
+            "where computed (DP, 1 UAV). env-steps/s: Simulator, batch 64, random actions, fast "
+            "assignment. Assignment time: median per slot of the paper scenario's instances (all "
+            "elements of all UAVs jointly); exact = marl_irs.assignment.solve with the env's "
+            "rel_gap (certified share in brackets). Time to target: first training evaluation "
+            f"at ≥ {frac:.0%} of the best controller, as wall time at the run's average rate; "
+            "– = not reached in the budget.",
+        ]
+    )
     (sweep_dir / "scaling.md").write_text(md + "\n")
-    (sweep_dir / "scaling.json").write_text(json.dumps({"command": sweep_cmd, "machine": info, "rows": rows}, indent=1))
+    (sweep_dir / "scaling.json").write_text(
+        json.dumps({"command": sweep_cmd, "machine": info, "rows": rows}, indent=1)
+    )
     tasks: dict = {}
     for r in rows:  # marl-eval: one task per point, one algorithm per method
         task = f"{r['n_uav']}uav_{r['n_train']}trains_{r['n_elements_per_uav']}el"
         tasks[task] = {alg: [[v]] for alg, v in r["objective_bps"].items()}
     marl_eval_json(sweep_dir / "marl_eval.json", "marl-irs-scaling", tasks)
     if wandb:  # one offline run with the table and the figure (skipped if wandb fails)
-        cols = ["n_uav", "n_train", "n_elements_per_uav", "learned_bps", "static_bps", "greedy_bps", "learned_over_best",
-                "env_steps_per_s", "assign_fast_ms", "assign_exact_ms", "train_wall_s", "time_to_target_s"]
-        trows = [[r["n_uav"], r["n_train"], r["n_elements_per_uav"], r["objective_bps"]["learned"], r["objective_bps"]["static"],
-                  r["objective_bps"]["greedy"], r["learned_over_best"], r["env_steps_per_s"], r["assign_ms"]["fast"],
-                  r["assign_ms"]["exact"], r["train_wall_s"], r["time_to_target_s"]] for r in rows]
-        log_wandb(sweep_dir, "scaling-study", {"command": sweep_cmd}, {"points": len(rows)}, {"scaling": (cols, trows)},
-                  {"scaling_study": fig}, job_type="scaling")
+        cols = [
+            "n_uav",
+            "n_train",
+            "n_elements_per_uav",
+            "learned_bps",
+            "static_bps",
+            "greedy_bps",
+            "learned_over_best",
+            "env_steps_per_s",
+            "assign_fast_ms",
+            "assign_exact_ms",
+            "train_wall_s",
+            "time_to_target_s",
+        ]
+        trows = [
+            [
+                r["n_uav"],
+                r["n_train"],
+                r["n_elements_per_uav"],
+                r["objective_bps"]["learned"],
+                r["objective_bps"]["static"],
+                r["objective_bps"]["greedy"],
+                r["learned_over_best"],
+                r["env_steps_per_s"],
+                r["assign_ms"]["fast"],
+                r["assign_ms"]["exact"],
+                r["train_wall_s"],
+                r["time_to_target_s"],
+            ]
+            for r in rows
+        ]
+        log_wandb(
+            sweep_dir,
+            "scaling-study",
+            {"command": sweep_cmd},
+            {"points": len(rows)},
+            {"scaling": (cols, trows)},
+            {"scaling_study": fig},
+            job_type="scaling",
+        )
     if publish:
         dst = ROOT / "docs" / "figures"
         dst.mkdir(parents=True, exist_ok=True)
         shutil.copy2(fig, dst / f"{prefix}study.png")
-        update_block(ROOT / "docs" / "results.md", "scaling", md.replace(f"figures/{fig.name}", f"figures/{prefix}study.png"))
+        update_block(
+            ROOT / "docs" / "results.md",
+            "scaling",
+            md.replace(f"figures/{fig.name}", f"figures/{prefix}study.png"),
+        )
     return {"rows": rows, "figure": str(fig), "markdown": md}
 
 

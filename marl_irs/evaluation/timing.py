@@ -51,8 +51,13 @@ def assignment_times(
     [...]}, "max_seconds": {...}, "optimal_fraction": [...]}`` (the share of exact instances
     certified within ``cfg.assignment_rel_gap``, the gap the environment asks for). An instance
     whose first solve takes over 1 s is not repeated."""
-    res = {"n_elements": [], "seconds": {m: [] for m in methods}, "max_seconds": {m: [] for m in methods},
-           "optimal_fraction": [], "rel_gap": cfg.assignment_rel_gap}
+    res = {
+        "n_elements": [],
+        "seconds": {m: [] for m in methods},
+        "max_seconds": {m: [] for m in methods},
+        "optimal_fraction": [],
+        "rel_gap": cfg.assignment_rel_gap,
+    }
     for side in sides:
         c = cfg.replace(channel=dataclasses.replace(cfg.channel, nx=int(side), ny=int(side)))
         inst = assignment_instances(c, n_slots)
@@ -81,7 +86,9 @@ def assignment_times(
     return res
 
 
-def env_steps_per_s(cfg: EnvConfig, batch: int = 64, steps: int | None = None, assignment: str = "fast") -> float:
+def env_steps_per_s(
+    cfg: EnvConfig, batch: int = 64, steps: int | None = None, assignment: str = "fast"
+) -> float:
     """Env-steps per second of :class:`Simulator` (``batch`` envs, random actions, ``assignment``),
     after one warm-up step."""
     sim = Simulator(cfg.replace(assignment=assignment), batch, seed=0)

@@ -1,4 +1,6 @@
-"""Reusable parts of ``train/sac.py``: validated config, SAC modules, env builders,
+"""Multi-agent SAC training: the entry point :func:`marl_irs.training.loop.train` (which
+``train/sac.py`` and the evaluation call; Hydra glue and worker processes in
+:mod:`~marl_irs.training.launch`), and its parts: validated config, SAC modules, env builders,
 checkpoints, loggers, evaluation and policy loading (:func:`load_policy`)."""
 
 from marl_irs.training.config import TrainConfig, train_config_from_dict

@@ -62,7 +62,9 @@ def resolve_checkpoint(path: str | Path) -> Path:
             return base / last.read_text().strip()
     if (p / STATE_FILE).is_file():
         return p
-    raise FileNotFoundError(f"resume={str(path)!r}: no checkpoint found (expected a run directory or a checkpoint)")
+    raise FileNotFoundError(
+        f"resume={str(path)!r}: no checkpoint found (expected a run directory or a checkpoint)"
+    )
 
 
 def load_checkpoint(path: str | Path) -> tuple[dict[str, Any], Path]:
@@ -86,13 +88,15 @@ def check_compatible(state: dict[str, Any], fingerprint: str, config: dict, wher
     if state.get("fingerprint") == fingerprint:
         return
     old = json.loads(state.get("config_json", "{}"))
-    keys = ("env", "backend", "num_envs", "network", "optim", "collector", "buffer")
+    keys = ("env", "network", "optim", "collector", "buffer")  # env holds backend, num_envs
     diffs = _diff({k: old.get(k) for k in keys}, {k: config.get(k) for k in keys})
-    diffs = [d for d in diffs if not d.startswith(("collector.total_frames", "collector.init_random_frames"))]
+    budgets = ("collector.total_frames", "collector.init_random_frames")
+    diffs = [d for d in diffs if not d.startswith(budgets)]
     shown = "; ".join(diffs[:8]) or "unknown differences"
     raise CheckpointMismatch(
-        f"checkpoint {where} was made with another configuration and cannot be resumed with this one "
-        f"({shown}). Resume with the checkpoint's own settings (see its run directory's config.yaml)."
+        f"checkpoint {where} was made with another configuration and cannot be resumed with "
+        f"this one ({shown}). Resume with the checkpoint's own settings (see its run "
+        "directory's config.yaml)."
     )
 
 
@@ -101,4 +105,6 @@ def load_state_dict_checked(module: torch.nn.Module, sd: dict, name: str, where:
     try:
         module.load_state_dict(sd)
     except (RuntimeError, KeyError) as e:
-        raise CheckpointMismatch(f"checkpoint {where}: the {name} does not fit this configuration: {e}") from None
+        raise CheckpointMismatch(
+            f"checkpoint {where}: the {name} does not fit this configuration: {e}"
+        ) from None

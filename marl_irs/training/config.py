@@ -1,9 +1,12 @@
 """Typed, validated training configuration (``configs/sac.yaml`` and its groups).
 
 :func:`train_config_from_dict` turns the Hydra node into :class:`TrainConfig`, whose ``env``
-is a validated :class:`marl_irs.config.EnvConfig`. The env node may carry two front-end keys
-that are not part of the scenario: ``backend`` (``batched`` | ``pettingzoo``) and
-``num_envs``. Unknown keys and out-of-range values raise :class:`ConfigError` naming the field.
+is a validated :class:`marl_irs.config.EnvConfig`. The YAML's env node also carries two
+front-end keys that are not part of the scenario, ``backend`` (``batched`` | ``pettingzoo``)
+and ``num_envs``: they become :attr:`TrainConfig.env_runtime` (:class:`EnvRuntimeConfig`), and
+:meth:`TrainConfig.to_dict` puts them back under ``env``, so that the dict has the YAML's shape
+and ``train_config_from_dict(cfg.to_dict()) == cfg``. Unknown keys and out-of-range values
+raise :class:`ConfigError` naming the field.
 """
 
 from __future__ import annotations
@@ -14,8 +17,8 @@ import json
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from marl_irs.config.validate import ConfigError, check_choice, check_number
 from marl_irs.config import EnvConfig, env_config_from_dict
+from marl_irs.config.validate import ConfigError, check_choice, check_number
 
 BACKENDS = ("batched", "pettingzoo")
 LOGGERS = ("wandb", "csv", "tensorboard", "none")
@@ -51,7 +54,9 @@ class OptimConfig:
     gamma: float = 0.99  #: discount
     tau: float = 0.005  #: target-network soft-update rate (SoftUpdate)
     alpha_init: float = 1.0  #: initial entropy temperature
-    reward_scale: float = 0.1  #: env rewards are multiplied by this before the loss (SAC's reward scale)
+    reward_scale: float = (
+        0.1  #: env rewards are multiplied by this before the loss (SAC's reward scale)
+    )
     batch_size: int = 256  #: transitions per gradient step
     updates_per_frame: float = 0.1  #: gradient steps per collected env-step (UTD ratio)
     max_grad_norm: float = 10.0  #: gradient clipping (0 = off)
@@ -64,7 +69,9 @@ class OptimConfig:
         check_number(f"{p}.alpha_init", self.alpha_init, lo=0.0, hi=100.0, lo_open=True)
         check_number(f"{p}.reward_scale", self.reward_scale, lo=0.0, hi=1e6, lo_open=True)
         check_number(f"{p}.batch_size", self.batch_size, lo=1, hi=1_000_000, integer=True)
-        check_number(f"{p}.updates_per_frame", self.updates_per_frame, lo=0.0, hi=64.0, lo_open=True)
+        check_number(
+            f"{p}.updates_per_frame", self.updates_per_frame, lo=0.0, hi=64.0, lo_open=True
+        )
         check_number(f"{p}.max_grad_norm", self.max_grad_norm, lo=0.0, hi=1e6)
 
 
@@ -80,7 +87,9 @@ class CollectorConfig:
         check_number(f"{p}.total_frames", self.total_frames, lo=1, hi=1e12, integer=True)
         if self.frames_per_batch is not None:
             check_number(f"{p}.frames_per_batch", self.frames_per_batch, lo=1, hi=1e9, integer=True)
-        check_number(f"{p}.init_random_frames", self.init_random_frames, lo=0, hi=1e12, integer=True)
+        check_number(
+            f"{p}.init_random_frames", self.init_random_frames, lo=0, hi=1e12, integer=True
+        )
 
 
 @dataclass(frozen=True)
@@ -103,7 +112,9 @@ class EvalConfig:
     scenario_seed: int = 2024  #: seed of the held-out scenarios (never used for training)
     assignment: str = "exact"  #: assignment method during evaluation
     rel_gap: float = 1e-3  #: exact solver: certified relative gap accepted during evaluation
-    time_limit_s: float = 0.2  #: exact solver: limit per instance during evaluation (best found is used)
+    time_limit_s: float = (
+        0.2  #: exact solver: limit per instance during evaluation (best found is used)
+    )
     oracle: bool = True  #: compute the DP oracle on the paper scenario (1 UAV) for the gap
     figure: bool = True  #: trajectory figure at each evaluation
 
@@ -139,14 +150,28 @@ class LoggerConfig:
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    """Everything ``train/sac.py`` needs."""
+class EnvRuntimeConfig:
+    """How the training env runs (the ``backend`` and ``num_envs`` keys of the YAML's ``env``
+    node), as opposed to what it is (the scenario, :class:`marl_irs.config.EnvConfig`)."""
 
-    env: EnvConfig = field(default_factory=EnvConfig)
-    backend: str = "batched"  #: env.backend: batched (IRSUAVBatchedEnv) | pettingzoo (wrapped ParallelEnv)
-    num_envs: int = 64  #: env.num_envs: parallel environments
+    backend: str = "batched"  #: batched (IRSUAVBatchedEnv) | pettingzoo (wrapped ParallelEnv)
+    num_envs: int = 64  #: parallel environments (pettingzoo: serial copies)
+
+    def validate(self, p: str) -> None:
+        check_choice(f"{p}.backend", self.backend, BACKENDS)
+        check_number(f"{p}.num_envs", self.num_envs, lo=1, hi=1_000_000, integer=True)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything ``train/sac.py`` needs, in the order of ``configs/sac.yaml``."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)  #: the scenario (YAML ``env``)
+    env_runtime: EnvRuntimeConfig = field(default_factory=EnvRuntimeConfig)  #: env.backend, ...
     seed: int = 0
-    threads: int = 1  #: torch threads (0 = torch's default; 1 is fastest on 2 cores for these nets)
+    threads: int = 1  #: torch threads (0 = torch's default; 1 is fastest on 2 cores)
+    resume: str | None = None  #: run directory or checkpoint file to continue from
+    stop_after_batches: int | None = None  #: stop early (tests: simulate a killed run)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
@@ -154,12 +179,9 @@ class TrainConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
-    resume: str | None = None  #: run directory or checkpoint file to continue from
-    stop_after_batches: int | None = None  #: stop early (tests: simulate a killed run)
 
     def __post_init__(self) -> None:
-        check_choice("env.backend", self.backend, BACKENDS)
-        check_number("env.num_envs", self.num_envs, lo=1, hi=1_000_000, integer=True)
+        self.env_runtime.validate("env")
         check_number("seed", self.seed, lo=0, hi=2**62, integer=True)
         check_number("threads", self.threads, lo=0, hi=1024, integer=True)
         for name in ("network", "optim", "collector", "buffer", "eval", "checkpoint", "logger"):
@@ -169,10 +191,13 @@ class TrainConfig:
 
     @property
     def frames_per_batch(self) -> int:
-        return self.collector.frames_per_batch or self.num_envs * self.env.horizon
+        return self.collector.frames_per_batch or self.env_runtime.num_envs * self.env.horizon
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The YAML's shape: ``env`` holds the scenario's keys and ``backend``, ``num_envs``."""
+        out = dataclasses.asdict(self)
+        out["env"] = {**out["env"], **out.pop("env_runtime")}
+        return out
 
     def fingerprint(self) -> str:
         """Hash of everything that fixes parameter shapes and the learning problem.
@@ -182,14 +207,16 @@ class TrainConfig:
         """
         keep = {
             "env": self.env.to_dict(),
-            "backend": self.backend,
-            "num_envs": self.num_envs,
+            "backend": self.env_runtime.backend,
+            "num_envs": self.env_runtime.num_envs,
             "network": dataclasses.asdict(self.network),
             "optim": dataclasses.asdict(self.optim),
             "frames_per_batch": self.frames_per_batch,
             "buffer_capacity": self.buffer.capacity,
         }
-        return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[
+            :16
+        ]
 
 
 _SECTIONS = {
@@ -202,6 +229,7 @@ _SECTIONS = {
     "logger": LoggerConfig,
 }
 _IGNORED = {"hydra", "preset"}
+_RUNTIME_KEYS = tuple(f.name for f in fields(EnvRuntimeConfig))  # the env node's front-end keys
 
 
 def _section(cls: type, data: Any, name: str) -> Any:
@@ -209,7 +237,9 @@ def _section(cls: type, data: Any, name: str) -> Any:
     allowed = {f.name for f in fields(cls)}
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ConfigError(f"{name} has unknown key(s) {unknown}: allowed keys are {sorted(allowed)}")
+        raise ConfigError(
+            f"{name} has unknown key(s) {unknown}: allowed keys are {sorted(allowed)}"
+        )
     try:
         return cls(**data)
     except TypeError as e:  # pragma: no cover - guarded by the key check
@@ -227,13 +257,17 @@ def train_config_from_dict(data: Any) -> TrainConfig:
         pass
     data = {k: v for k, v in dict(data).items() if k not in _IGNORED}
     env_node = dict(data.pop("env", {}) or {})
-    backend = env_node.pop("backend", "batched")
-    num_envs = env_node.pop("num_envs", 64)
-    kwargs: dict[str, Any] = {"env": env_config_from_dict(env_node, "env"), "backend": backend, "num_envs": num_envs}
-    allowed = {f.name for f in fields(TrainConfig)} - {"env", "backend", "num_envs"}
+    runtime = {k: env_node.pop(k) for k in _RUNTIME_KEYS if k in env_node}
+    kwargs: dict[str, Any] = {
+        "env": env_config_from_dict(env_node, "env"),
+        "env_runtime": EnvRuntimeConfig(**runtime),
+    }
+    allowed = {f.name for f in fields(TrainConfig)} - {"env", "env_runtime"}
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ConfigError(f"unknown top-level key(s) {unknown}: allowed keys are {sorted(allowed | {'env'})}")
+        raise ConfigError(
+            f"unknown top-level key(s) {unknown}: allowed keys are {sorted(allowed | {'env'})}"
+        )
     for k, v in data.items():
         kwargs[k] = _section(_SECTIONS[k], v, k) if k in _SECTIONS else v
     if kwargs.get("logger") is None:

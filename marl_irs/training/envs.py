@@ -1,7 +1,7 @@
 """Training environments: the batched TorchRL env (default) or the wrapped PettingZoo env.
 
-Both give the same keys (group ``"uav"``: observation, action, reward, done, terminated,
-truncated), so ``train/sac.py`` does not care which one it runs on.
+Both give the same keys (group :data:`marl_irs.envs.GROUP`: observation, action, reward, done,
+terminated, truncated), so the training loop does not care which one it runs on.
 """
 
 from __future__ import annotations
@@ -10,6 +10,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, RewardScaling, SerialEnv, TransformedEnv
 
+from marl_irs.envs import GROUP
+from marl_irs.sim import Simulator
 from marl_irs.training.config import TrainConfig
 
 
@@ -19,54 +21,65 @@ def _pettingzoo_env(cfg: TrainConfig, seed: int) -> EnvBase:
     from marl_irs.envs import IRSUAVParallelEnv
 
     return PettingZooWrapper(
-        IRSUAVParallelEnv(config=cfg.env, seed=seed), categorical_actions=False, use_mask=False, seed=seed
+        IRSUAVParallelEnv(config=cfg.env, seed=seed),
+        categorical_actions=False,
+        use_mask=False,
+        seed=seed,
     )
 
 
 def make_env(cfg: TrainConfig, seed: int) -> EnvBase:
-    """The training env of ``cfg.backend`` with ``cfg.num_envs`` environments, seeded."""
-    if cfg.backend == "batched":
+    """The training env of ``cfg.env_runtime.backend`` with ``num_envs`` environments, seeded."""
+    num_envs = cfg.env_runtime.num_envs
+    if cfg.env_runtime.backend == "batched":
         from marl_irs.envs import IRSUAVBatchedEnv
 
-        env = IRSUAVBatchedEnv(num_envs=cfg.num_envs, config=cfg.env, seed=seed)
-    elif cfg.num_envs == 1:
+        env = IRSUAVBatchedEnv(num_envs=num_envs, config=cfg.env, seed=seed)
+    elif num_envs == 1:
         env = _pettingzoo_env(cfg, seed)
     else:
-        env = SerialEnv(cfg.num_envs, lambda: _pettingzoo_env(cfg, seed))
+        env = SerialEnv(num_envs, lambda: _pettingzoo_env(cfg, seed))
     env.set_seed(seed)
     if cfg.optim.reward_scale != 1.0:
-        env = TransformedEnv(env, RewardScaling(loc=0.0, scale=cfg.optim.reward_scale, in_keys=[("uav", "reward")]))
+        scaling = RewardScaling(loc=0.0, scale=cfg.optim.reward_scale, in_keys=[(GROUP, "reward")])
+        env = TransformedEnv(env, scaling)
     return env
 
 
 def observation_dim(env: EnvBase) -> int:
-    """Per-agent observation size of the ``("uav", "observation")`` entry."""
-    return int(env.observation_spec["uav", "observation"].shape[-1])
+    """Per-agent observation size of the ``(GROUP, "observation")`` entry."""
+    return int(env.observation_spec[GROUP, "observation"].shape[-1])
 
 
-def _simulators(env: EnvBase) -> list:
-    if isinstance(env, TransformedEnv):
-        return _simulators(env.base_env)
-    if hasattr(env, "sim"):
-        return [env.sim]
-    if isinstance(env, SerialEnv):
-        env.start()
-        return [s for e in env._envs for s in _simulators(e)]
-    base = getattr(env, "_env", None)  # PettingZooWrapper -> IRSUAVParallelEnv
-    if base is not None and hasattr(base, "sim"):
-        return [base.sim]
-    raise TypeError(f"cannot find the simulator inside {type(env).__name__}")
+def simulators(env: EnvBase) -> list[Simulator]:
+    """The simulators inside a :func:`make_env` env, in worker order.
+
+    Reads the public ``sim`` attribute: :class:`~marl_irs.envs.IRSUAVBatchedEnv` has it,
+    ``PettingZooWrapper`` forwards it to the wrapped :class:`~marl_irs.envs.IRSUAVParallelEnv`,
+    and a started ``SerialEnv`` forwards it to its workers, returning one per worker.
+    """
+    base = env.base_env if isinstance(env, TransformedEnv) else env
+    if isinstance(base, SerialEnv) and base.is_closed:
+        base.start()
+    sims = base.sim
+    sims = list(sims) if isinstance(sims, (list, tuple)) else [sims]
+    if not all(isinstance(s, Simulator) for s in sims):
+        raise TypeError(f"cannot find the simulators inside {type(env).__name__}")
+    return sims
 
 
 def env_rng_state(env: EnvBase) -> list[torch.Tensor]:
     """The random-number states of every simulator inside ``env`` (for checkpoints)."""
-    return [s.generator.get_state() for s in _simulators(env)]
+    return [s.generator.get_state() for s in simulators(env)]
 
 
 def set_env_rng_state(env: EnvBase, states: list[torch.Tensor]) -> None:
-    sims = _simulators(env)
+    """Restore the states :func:`env_rng_state` returned (resume)."""
+    sims = simulators(env)
     if len(sims) != len(states):
-        raise ValueError(f"checkpoint holds {len(states)} env RNG states, this env has {len(sims)} simulators")
+        raise ValueError(
+            f"checkpoint holds {len(states)} env RNG states, this env has {len(sims)} simulators"
+        )
     for s, st in zip(sims, states):
         s.generator.set_state(st)
 
@@ -76,4 +89,4 @@ def min_rate_of(data: TensorDictBase) -> torch.Tensor:
     nxt = data.get("next")
     if "min_rate" in nxt.keys():
         return nxt.get("min_rate")
-    return nxt.get(("uav", "info", "min_rate"))
+    return nxt.get((GROUP, "info", "min_rate"))

@@ -29,6 +29,7 @@ from marl_irs.controllers import (
     StaticController,
     rollout,
 )
+from marl_irs.envs import GROUP
 from marl_irs.sim import Simulator
 from marl_irs.training.config import EvalConfig, TrainConfig
 
@@ -36,7 +37,8 @@ log = logging.getLogger(__name__)
 
 
 class PolicyController(Controller):
-    """A TorchRL actor reading ``("uav", "observation")`` as a controller (deterministic actions)."""
+    """A TorchRL actor reading ``(GROUP, "observation")`` as a controller (deterministic
+    actions)."""
 
     name = "policy"
 
@@ -46,17 +48,21 @@ class PolicyController(Controller):
     def act(self, sim: Simulator) -> Tensor:
         obs = sim.observation().to(torch.float32)
         b, u = obs.shape[:2]
-        td = TensorDict({"uav": TensorDict({"observation": obs}, batch_size=(b, u))}, batch_size=(b,))
+        group = TensorDict({"observation": obs}, batch_size=(b, u))
+        td = TensorDict({GROUP: group}, batch_size=(b,))
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             self.actor(td)
-        return td.get(("uav", "action")).to(sim.dtype)
+        return td.get((GROUP, "action")).to(sim.dtype)
 
 
 def eval_config(cfg: EnvConfig, ev: EvalConfig, layout: str) -> EnvConfig:
     """The evaluation variant of a training env config (full horizons, the eval assignment)."""
     return cfg.replace(
-        assignment=ev.assignment, assignment_rel_gap=ev.rel_gap, assignment_time_limit_s=ev.time_limit_s,
-        layout=layout, reward="minrate",
+        assignment=ev.assignment,
+        assignment_rel_gap=ev.rel_gap,
+        assignment_time_limit_s=ev.time_limit_s,
+        layout=layout,
+        reward="minrate",
     )
 
 
@@ -70,7 +76,9 @@ class Evaluator:
     def __init__(self, cfg: TrainConfig) -> None:
         self.cfg = cfg
         ev = cfg.eval
-        self.sims = {"paper": Simulator(eval_config(cfg.env, ev, "paper"), 1, seed=ev.scenario_seed)}
+        self.sims = {
+            "paper": Simulator(eval_config(cfg.env, ev, "paper"), 1, seed=ev.scenario_seed)
+        }
         if ev.random_scenarios > 0:
             rcfg = eval_config(cfg.env, ev, "random")
             self.sims["random"] = Simulator(rcfg, ev.random_scenarios, seed=ev.scenario_seed)
@@ -81,11 +89,16 @@ class Evaluator:
         if ev.oracle and cfg.env.n_uav == 1:
             # planned with the fast assignment on the grid, replayed with the eval assignment
             oracle = OracleController(method="fast")
-            self.baselines["oracle"] = {"paper": rollout(self.sims["paper"], oracle, seed=ev.scenario_seed)}
+            self.baselines["oracle"] = {
+                "paper": rollout(self.sims["paper"], oracle, seed=ev.scenario_seed)
+            }
 
     def run_controller(self, controller: Controller) -> dict[str, RolloutResult]:
         """One full episode of ``controller`` on every held-out scenario set."""
-        return {k: rollout(sim, controller, seed=self.cfg.eval.scenario_seed) for k, sim in self.sims.items()}
+        return {
+            k: rollout(sim, controller, seed=self.cfg.eval.scenario_seed)
+            for k, sim in self.sims.items()
+        }
 
     @staticmethod
     def _summarise(prefix: str, runs: dict[str, RolloutResult]) -> dict[str, float]:
@@ -93,22 +106,27 @@ class Evaluator:
         objective = torch.cat([r.objective for r in runs.values()])
         m[f"{prefix}/sum_min_rate_bps"] = float(objective.mean())
         m[f"{prefix}/mean_min_rate_bps"] = float(objective.mean()) / max(
-            1, next(iter(runs.values())).min_rate.shape[0]
+            1, next(iter(runs.values())).min_rate_bps.shape[0]
         )
         for where, r in runs.items():
             m[f"{prefix}/{where}/sum_min_rate_bps"] = float(r.objective.mean())
         return m
 
     def run(self, actor: torch.nn.Module) -> tuple[dict[str, float], np.ndarray | None]:
-        """Metrics ``eval/<method>/...`` for the policy and the baselines, and a trajectory figure."""
+        """Metrics ``eval/<method>/...`` for the policy and the baselines, and a trajectory
+        figure."""
         runs = self.run_controller(PolicyController(actor))
         metrics = self._summarise("eval/policy", runs)
         for name, b in self.baselines.items():
             metrics.update(self._summarise(f"eval/{name}", b))
         pol = metrics["eval/policy/paper/sum_min_rate_bps"]
-        metrics["eval/policy/over_static"] = pol / max(metrics["eval/static/paper/sum_min_rate_bps"], 1e-30)
+        metrics["eval/policy/over_static"] = pol / max(
+            metrics["eval/static/paper/sum_min_rate_bps"], 1e-30
+        )
         if "oracle" in self.baselines:
-            metrics["eval/policy/oracle_fraction"] = pol / max(metrics["eval/oracle/paper/sum_min_rate_bps"], 1e-30)
+            metrics["eval/policy/oracle_fraction"] = pol / max(
+                metrics["eval/oracle/paper/sum_min_rate_bps"], 1e-30
+            )
         figure = None
         if self.cfg.eval.figure:
             shown = {"policy": runs["paper"], "static": self.baselines["static"]["paper"]}
@@ -138,7 +156,8 @@ def trajectory_figure(sim: Simulator, runs: dict[str, RolloutResult]) -> np.ndar
             ax.plot(p[:, u, 0], p[:, u, 1], "-", label=name if u == 0 else None)
             ax.plot(p[0, u, 0], p[0, u, 1], "o", color="k", ms=3)
         axes[1].plot(p[:, :, 2], label=name)
-        axes[2].plot(np.arange(1, r.min_rate.shape[0] + 1), r.min_rate[:, 0].cpu().numpy(), label=name)
+        slots = np.arange(1, r.min_rate_bps.shape[0] + 1)
+        axes[2].plot(slots, r.min_rate_bps[:, 0].cpu().numpy(), label=name)
     x0, x1, y0, y1 = sim.cfg.area_m
     ax.set_xlim(x0 - 300, x1 + 300)
     ax.set_ylim(min(y0, -50) - 100, y1 + 100)

@@ -19,8 +19,11 @@ from marl_irs.training.config import LoggerConfig
 log = logging.getLogger(__name__)
 
 
-def make_logger(cfg: LoggerConfig, run_dir: Path, exp_name: str, hparams: dict | None = None) -> Any | None:
-    """A ``torchrl.record.loggers.Logger`` writing under ``run_dir`` (``None`` for ``backend=none``)."""
+def make_logger(
+    cfg: LoggerConfig, run_dir: Path, exp_name: str, hparams: dict | None = None
+) -> Any | None:
+    """A ``torchrl.record.loggers.Logger`` writing under ``run_dir`` (``None`` for
+    ``backend=none``)."""
     if cfg.backend == "none":
         return None
     if cfg.backend == "wandb":

@@ -1,4 +1,5 @@
-"""SAC building blocks for the ``"uav"`` agent group: actor, twin critics, loss, target updates.
+"""SAC building blocks for the agent group (:data:`marl_irs.envs.GROUP`): actor, twin critics,
+loss, target updates.
 
 Everything is TorchRL: ``MultiAgentMLP`` (parameter sharing and centralised critics are its
 ``share_params`` / ``centralized`` switches), a ``TanhNormal`` ``ProbabilisticActor`` on
@@ -14,9 +15,9 @@ from torchrl.data import Bounded, Composite
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss, SoftUpdate
 
+from marl_irs.envs import GROUP
 from marl_irs.training.config import NetworkConfig, OptimConfig
 
-GROUP = "uav"
 OBS = (GROUP, "observation")
 ACTION = (GROUP, "action")
 ACTION_DIM = 3
@@ -24,8 +25,9 @@ _ACT = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 
 
 def action_spec(n_uav: int) -> Composite:
-    """The unbatched multi-agent action spec: ``("uav", "action")`` in ``[-1, 1]^(U x 3)``."""
-    return Composite({GROUP: Composite({"action": Bounded(-1.0, 1.0, shape=(n_uav, ACTION_DIM))}, shape=(n_uav,))})
+    """The unbatched multi-agent action spec: ``(GROUP, "action")`` in ``[-1, 1]^(U x 3)``."""
+    action = Bounded(-1.0, 1.0, shape=(n_uav, ACTION_DIM))
+    return Composite({GROUP: Composite({"action": action}, shape=(n_uav,))})
 
 
 class _Concat(nn.Module):
@@ -36,8 +38,8 @@ class _Concat(nn.Module):
 def make_actor(obs_dim: int, n_uav: int, net: NetworkConfig) -> ProbabilisticActor:
     """Per-UAV Gaussian policy squashed by tanh to ``[-1, 1]^3``.
 
-    Reads ``("uav", "observation")`` ``[..., U, obs_dim]``, writes ``("uav", "action")``
-    and ``("uav", "action_log_prob")``. Deterministic mode (evaluation) is the tanh of the mean.
+    Reads ``(GROUP, "observation")`` ``[..., U, obs_dim]``, writes ``(GROUP, "action")``
+    and ``(GROUP, "action_log_prob")``. Deterministic mode (evaluation) is the tanh of the mean.
     """
     mlp = MultiAgentMLP(
         n_agent_inputs=obs_dim,
@@ -50,7 +52,9 @@ def make_actor(obs_dim: int, n_uav: int, net: NetworkConfig) -> ProbabilisticAct
         activation_class=_ACT[net.activation],
     )
     module = TensorDictModule(
-        nn.Sequential(mlp, NormalParamExtractor()), in_keys=[OBS], out_keys=[(GROUP, "loc"), (GROUP, "scale")]
+        nn.Sequential(mlp, NormalParamExtractor()),
+        in_keys=[OBS],
+        out_keys=[(GROUP, "loc"), (GROUP, "scale")],
     )
     return ProbabilisticActor(
         module,
@@ -78,14 +82,17 @@ def make_critic(obs_dim: int, n_uav: int, net: NetworkConfig) -> TensorDictSeque
     )
     return TensorDictSequential(
         TensorDictModule(_Concat(), in_keys=[OBS, ACTION], out_keys=[(GROUP, "obs_action")]),
-        TensorDictModule(mlp, in_keys=[(GROUP, "obs_action")], out_keys=[(GROUP, "state_action_value")]),
+        TensorDictModule(
+            mlp, in_keys=[(GROUP, "obs_action")], out_keys=[(GROUP, "state_action_value")]
+        ),
     )
 
 
 def make_loss(
     actor: ProbabilisticActor, critic: TensorDictSequential, n_uav: int, optim: OptimConfig
 ) -> tuple[SACLoss, SoftUpdate]:
-    """``SACLoss`` (twin Q, target entropy ``-3`` per UAV) on the group keys, and its ``SoftUpdate``."""
+    """``SACLoss`` (twin Q, target entropy ``-3`` per UAV) on the group keys, and its
+    ``SoftUpdate``."""
     loss = SACLoss(
         actor_network=actor,
         qvalue_network=critic,
@@ -112,8 +119,14 @@ def make_optimizer(loss: SACLoss, optim: OptimConfig) -> torch.optim.Adam:
     """One Adam with a parameter group per part (actor, critics, temperature), each its own lr."""
     return torch.optim.Adam(
         [
-            {"params": list(loss.actor_network_params.flatten_keys().values()), "lr": optim.lr_actor},
-            {"params": list(loss.qvalue_network_params.flatten_keys().values()), "lr": optim.lr_critic},
+            {
+                "params": list(loss.actor_network_params.flatten_keys().values()),
+                "lr": optim.lr_actor,
+            },
+            {
+                "params": list(loss.qvalue_network_params.flatten_keys().values()),
+                "lr": optim.lr_critic,
+            },
             {"params": [loss.log_alpha], "lr": optim.lr_alpha},
         ]
     )

@@ -18,9 +18,7 @@ def run_config(run_dir: str | Path) -> TrainConfig:
     path = Path(run_dir) / "config.json"
     if not path.is_file():
         raise FileNotFoundError(f"{run_dir}: not a train/sac.py run directory (no config.json)")
-    data = json.loads(path.read_text())
-    data["env"] = {**data["env"], "backend": data.pop("backend"), "num_envs": data.pop("num_envs")}
-    return train_config_from_dict(data)
+    return train_config_from_dict(json.loads(path.read_text()))
 
 
 def load_policy(run_dir: str | Path) -> tuple[ProbabilisticActor, TrainConfig]:
@@ -28,7 +26,7 @@ def load_policy(run_dir: str | Path) -> tuple[ProbabilisticActor, TrainConfig]:
 
     Wrap it in :class:`marl_irs.training.evaluation.PolicyController` for deterministic actions on a
     :class:`marl_irs.sim.Simulator`, or call the actor on a TensorDict holding
-    ``("uav", "observation")``.
+    ``(GROUP, "observation")`` (:data:`marl_irs.envs.GROUP`).
     """
     cfg = run_config(run_dir)
     obs_dim = Simulator(cfg.env, 1, seed=0).obs_dim

@@ -14,7 +14,13 @@ class Progress:
             try:
                 from tqdm.auto import tqdm
 
-                self._bar = tqdm(total=total_frames, initial=initial, unit="frame", file=sys.stderr, dynamic_ncols=True)
+                self._bar = tqdm(
+                    total=total_frames,
+                    initial=initial,
+                    unit="frame",
+                    file=sys.stderr,
+                    dynamic_ncols=True,
+                )
             except ImportError:  # pragma: no cover - tqdm is a dependency
                 self._bar = None
         self._last = initial
