@@ -23,11 +23,13 @@ setup: $(STAMP)
 
 # pytest exit code 5 ("no tests collected") is a failure here, like any non-zero code.
 # One OpenMP thread by default: on 2 shared cores, oversubscribed threads slow torch several-fold.
-test: setup
+test: setup lint
 	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q --durations=15
 
+# ruff, then the layer contract (import-linter, [tool.importlinter] in pyproject.toml)
 lint: setup
 	$(BIN)/ruff check marl_irs train eval tests
+	$(BIN)/lint-imports
 
 train: setup
 	$(BIN)/python train/sac.py env.n_uav=1

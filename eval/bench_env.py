@@ -76,20 +76,42 @@ def _torchrl_stepper(env, actions: torch.Tensor):
     return step
 
 
-def bench_batched(b: int, n_uav: int, method: str, far_field: bool, min_s: float, max_steps: int) -> dict:
-    env = IRSUAVBatchedEnv(b, n_uav=n_uav, assignment=method, channel={"far_field": far_field}, seed=0)
+def bench_batched(
+    b: int, n_uav: int, method: str, far_field: bool, min_s: float, max_steps: int
+) -> dict:
+    env = IRSUAVBatchedEnv(
+        b, n_uav=n_uav, assignment=method, channel={"far_field": far_field}, seed=0
+    )
     g = torch.Generator().manual_seed(0)
     acts = torch.rand(8, b, n_uav, 3, generator=g) * 2 - 1
     step = _torchrl_stepper(env, acts)
     dt, n, best = _timed(step, min_s, max_steps, warmup=1 if method == "exact" else 2)
-    return {"front_end": "IRSUAVBatchedEnv", "B": b, "U": n_uav, "assignment": method, "far_field": far_field,
-            "executor": env.sim.executor, "ms_per_step": dt * 1e3, "env_steps_per_s": b / dt,
-            "best_env_steps_per_s": b / best, "steps_timed": n}
+    return {
+        "front_end": "IRSUAVBatchedEnv",
+        "B": b,
+        "U": n_uav,
+        "assignment": method,
+        "far_field": far_field,
+        "executor": env.sim.executor,
+        "ms_per_step": dt * 1e3,
+        "env_steps_per_s": b / dt,
+        "best_env_steps_per_s": b / best,
+        "steps_timed": n,
+    }
 
 
-def bench_parallel(n_uav: int, method: str, wrapped: bool, min_s: float, max_steps: int, far_field: bool = False,
-                   executor: str = "auto") -> dict:
-    env = IRSUAVParallelEnv(n_uav=n_uav, assignment=method, seed=0, executor=executor, channel={"far_field": far_field})
+def bench_parallel(
+    n_uav: int,
+    method: str,
+    wrapped: bool,
+    min_s: float,
+    max_steps: int,
+    far_field: bool = False,
+    executor: str = "auto",
+) -> dict:
+    env = IRSUAVParallelEnv(
+        n_uav=n_uav, assignment=method, seed=0, executor=executor, channel={"far_field": far_field}
+    )
     rng = np.random.default_rng(0)
     acts = rng.uniform(-1, 1, (8, n_uav, 3)).astype(np.float32)
     if wrapped:
@@ -110,9 +132,20 @@ def bench_parallel(n_uav: int, method: str, wrapped: bool, min_s: float, max_ste
                 env.reset()
 
     dt, n, best = _timed(step, min_s, max_steps, warmup=1 if method == "exact" else 5)
-    return {"front_end": "PettingZooWrapper(IRSUAVParallelEnv)" if wrapped else "IRSUAVParallelEnv (raw loop)",
-            "B": 1, "U": n_uav, "assignment": method, "far_field": far_field, "executor": env.sim.executor,
-            "ms_per_step": dt * 1e3, "env_steps_per_s": 1 / dt, "best_env_steps_per_s": 1 / best, "steps_timed": n}
+    return {
+        "front_end": "PettingZooWrapper(IRSUAVParallelEnv)"
+        if wrapped
+        else "IRSUAVParallelEnv (raw loop)",
+        "B": 1,
+        "U": n_uav,
+        "assignment": method,
+        "far_field": far_field,
+        "executor": env.sim.executor,
+        "ms_per_step": dt * 1e3,
+        "env_steps_per_s": 1 / dt,
+        "best_env_steps_per_s": 1 / best,
+        "steps_timed": n,
+    }
 
 
 def breakdown(b: int, n_uav: int, method: str, far_field: bool, min_s: float) -> dict:
@@ -121,7 +154,12 @@ def breakdown(b: int, n_uav: int, method: str, far_field: bool, min_s: float) ->
     slot from the weights' product form where it applies) and of the general path's separate
     channel and assignment calls (the weights multiplied out to ``[B, N, M]``); rest = step -
     slot (train motion, kinematics, reward, observation)."""
-    sim = Simulator(build_config(n_uav=n_uav, assignment=method, channel={"far_field": far_field}), b, seed=0, executor="torch")
+    sim = Simulator(
+        build_config(n_uav=n_uav, assignment=method, channel={"far_field": far_field}),
+        b,
+        seed=0,
+        executor="torch",
+    )
     a = torch.rand(b, n_uav, 3, generator=torch.Generator().manual_seed(0)) * 2 - 1
 
     def step():
@@ -135,8 +173,17 @@ def breakdown(b: int, n_uav: int, method: str, far_field: bool, min_s: float) ->
     w = channel_weights(sim.cfg, sim.bs, sim.uav, tpos)
     asg, _, _ = _timed(lambda: assign(w, method, rel_gap=sim.cfg.assignment_rel_gap), min_s, 10**6)
     slot, _, _ = _timed(lambda: slot_rates(sim.cfg, sim.bs, sim.uav, tpos), min_s, 10**6)
-    return {"B": b, "U": n_uav, "assignment": method, "far_field": far_field, "step_ms": total * 1e3,
-            "slot_ms": slot * 1e3, "channel_ms": ch * 1e3, "assignment_ms": asg * 1e3, "rest_ms": (total - slot) * 1e3}
+    return {
+        "B": b,
+        "U": n_uav,
+        "assignment": method,
+        "far_field": far_field,
+        "step_ms": total * 1e3,
+        "slot_ms": slot * 1e3,
+        "channel_ms": ch * 1e3,
+        "assignment_ms": asg * 1e3,
+        "rest_ms": (total - slot) * 1e3,
+    }
 
 
 def controllers_table() -> None:
@@ -154,13 +201,18 @@ def controllers_table() -> None:
     ctrls = [("static SU", StaticController()), ("greedy", GreedyController())]
     ctrls += [(f"fixed altitude {h} m", FixedAltitudeController(float(h))) for h in (100, 200, 300)]
     ctrls += [("oracle (3-D DP)", OracleController())]
-    print(f"# controllers, paper scenario, reward scale {sim.reward_scale_bps:.4f} bit/s, "
-          f"{datetime.datetime.now().isoformat(timespec='seconds')}, load {os.getloadavg()}")
+    print(
+        f"# controllers, paper scenario, reward scale {sim.reward_scale_bps:.4f} bit/s, "
+        f"{datetime.datetime.now().isoformat(timespec='seconds')}, load {os.getloadavg()}"
+    )
     print("| controller | sum_k R̄(k) (bit/s) | return | wall (s) |\n|---|---:|---:|---:|")
     for name, c in ctrls:
         t0 = time.perf_counter()
         r = rollout(sim, c)
-        print(f"| {name} | {float(r.objective[0]):.2f} | {float(r.episode_return[0]):.1f} | {time.perf_counter() - t0:.1f} |")
+        print(
+            f"| {name} | {float(r.objective[0]):.2f} | {float(r.episode_return[0]):.1f} "
+            f"| {time.perf_counter() - t0:.1f} |"
+        )
 
 
 def render_paper_frame(path: str, slots: int = 16) -> None:
@@ -183,11 +235,17 @@ def render_paper_frame(path: str, slots: int = 16) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="B <= 256 and fewer cases")
-    ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
+    ap.add_argument(
+        "--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)"
+    )
     ap.add_argument("--min-s", type=float, default=2.0, help="minimum timed seconds per case")
     ap.add_argument("--json", default=None, help="write the raw numbers here")
-    ap.add_argument("--controllers", action="store_true", help="only the controller table (paper scenario)")
-    ap.add_argument("--frame", default=None, help="only render a frame of the paper scenario to this PNG")
+    ap.add_argument(
+        "--controllers", action="store_true", help="only the controller table (paper scenario)"
+    )
+    ap.add_argument(
+        "--frame", default=None, help="only render a frame of the paper scenario to this PNG"
+    )
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -204,7 +262,9 @@ def main() -> None:
             for b in sizes:
                 if method == "exact" and (b > 256 or (u == 4 and b > 1)):
                     continue  # CP-SAT per instance: seconds per step (see the notes)
-                rows.append(bench_batched(b, u, method, False, args.min_s, 10**6 if method == "fast" else 3))
+                rows.append(
+                    bench_batched(b, u, method, False, args.min_s, 10**6 if method == "fast" else 3)
+                )
             cap = 10**6 if method == "fast" else 20
             rows.append(bench_parallel(u, method, False, args.min_s, cap))
             if method == "fast" and u == 1:  # the same loop on the torch core, for the ratio
@@ -216,23 +276,36 @@ def main() -> None:
     parts = [breakdown(b, 1, "fast", ff, args.min_s) for b in sizes for ff in (False, True)]
     meta = {
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}",
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"torch {torch.__version__}",
         "threads": torch.get_num_threads(),
         "loadavg_end": os.getloadavg(),
     }
     print(f"# bench_env  {meta}")
-    print("| front-end | B | U | assignment | channel | executor | ms/step | env-steps/s (median) | best window |")
+    print(
+        "| front-end | B | U | assignment | channel | executor | ms/step "
+        "| env-steps/s (median) | best window |"
+    )
     print("|---|---:|---:|---|---|---|---:|---:|---:|")
     for r in rows:
         ch = "far_field" if r["far_field"] else "exact"
-        print(f"| {r['front_end']} | {r['B']} | {r['U']} | {r['assignment']} | {ch} | {r['executor']} | {r['ms_per_step']:.3f} "
-              f"| {r['env_steps_per_s']:,.0f} | {r['best_env_steps_per_s']:,.0f} |")
-    print("\n| Simulator.step, U=1, fast | B | channel | step ms | slot ms | rest ms | multiplied out: channel ms | + assignment ms |")
+        print(
+            f"| {r['front_end']} | {r['B']} | {r['U']} | {r['assignment']} | {ch} "
+            f"| {r['executor']} | {r['ms_per_step']:.3f} "
+            f"| {r['env_steps_per_s']:,.0f} | {r['best_env_steps_per_s']:,.0f} |"
+        )
+    print(
+        "\n| Simulator.step, U=1, fast | B | channel | step ms | slot ms | rest ms "
+        "| multiplied out: channel ms | + assignment ms |"
+    )
     print("|---|---:|---|---:|---:|---:|---:|---:|")
     for p in parts:
         ch = "far_field" if p["far_field"] else "exact"
-        print(f"| | {p['B']} | {ch} | {p['step_ms']:.2f} | {p['slot_ms']:.2f} | {p['rest_ms']:.2f} | {p['channel_ms']:.2f} "
-              f"| {p['assignment_ms']:.2f} |")
+        print(
+            f"| | {p['B']} | {ch} | {p['step_ms']:.2f} | {p['slot_ms']:.2f} "
+            f"| {p['rest_ms']:.2f} | {p['channel_ms']:.2f} "
+            f"| {p['assignment_ms']:.2f} |"
+        )
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"meta": meta, "rows": rows, "breakdown": parts}, f, indent=1)

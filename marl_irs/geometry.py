@@ -1,6 +1,9 @@
 """Geometry: IRS element positions, railway tracks, train motion and UAV kinematics.
 
-Batch-first torch, metres and seconds, z up (DESIGN.md §2).
+Batch-first torch, metres and seconds, z up (DESIGN.md §2). Train motion
+(:func:`point_on_segments`, :meth:`TrainState.advanced`) and UAV kinematics
+(:func:`move_uavs`) also take numpy arrays: the simulator runs one environment on numpy views
+of its state (:mod:`marl_irs.sim.core`), with these same functions.
 
 * Tracks are polylines on the ground with an arc-length parametrisation; a straight track has
   two vertices, a curved one is a circular arc sampled densely (:func:`arc_track`). Tracks of a
@@ -19,6 +22,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from marl_irs.arrays import namespace
 from marl_irs.config import ChannelParams
 
 
@@ -154,17 +158,20 @@ def track_segments(vertices: Tensor, cum_len: Tensor) -> TrackSegments:
 
 def point_on_segments(seg: TrackSegments, s_m: Tensor) -> tuple[Tensor, Tensor]:
     """Position and unit tangent at arc length ``s_m`` (``[...]``) on precomputed segments;
-    outside ``[0, length]`` the end segments are extended."""
+    outside ``[0, length]`` the end segments are extended. Torch tensors or numpy arrays (all
+    of ``seg`` and ``s_m`` of one kind)."""
+    xp = namespace(s_m)
     if seg.start.shape[-2] == 1:  # straight tracks (the paper's): the one segment, no search
-        tangent = seg.tangent[..., 0, :].clone()  # never a view of the segments
-        return seg.start[..., 0, :] + tangent * (s_m - seg.s0[..., 0]).unsqueeze(-1), tangent
-    k = torch.searchsorted(seg.cum_len, s_m.unsqueeze(-1).contiguous(), right=True).squeeze(-1) - 1
-    k = torch.minimum(torch.maximum(k, seg.first), seg.last)
-    k3 = k[..., None, None].expand(*k.shape, 1, 3)
-    a = seg.start.gather(-2, k3).squeeze(-2)
-    tangent = seg.tangent.gather(-2, k3).squeeze(-2)
-    s0 = seg.s0.gather(-1, k.unsqueeze(-1)).squeeze(-1)
-    pos = a + tangent * (s_m - s0).unsqueeze(-1)
+        tangent = xp.asarray(seg.tangent[..., 0, :], copy=True)  # never a view of the segments
+        return seg.start[..., 0, :] + tangent * (s_m - seg.s0[..., 0])[..., None], tangent
+    # the segment holding s: (number of vertices at or before s) - 1, within the real ones
+    k = (seg.cum_len <= s_m[..., None]).sum(-1) - 1
+    k = xp.minimum(xp.maximum(k, seg.first), seg.last)
+    k3 = k[..., None, None]
+    a = xp.take_along_axis(seg.start, k3, axis=-2)[..., 0, :]
+    tangent = xp.take_along_axis(seg.tangent, k3, axis=-2)[..., 0, :]
+    s0 = xp.take_along_axis(seg.s0, k[..., None], axis=-1)[..., 0]
+    pos = a + tangent * (s_m - s0)[..., None]
     return pos, tangent
 
 
@@ -261,14 +268,16 @@ def move_uavs(
         ``(new_positions, displacement, left_band)`` where ``left_band [..., U]`` says the
         unclamped altitude would have left the band.
     """
+    xp = namespace(uavs)
     step = v_max_mps * dt_s
-    a = torch.nan_to_num(action.to(uavs.dtype), nan=0.0).clamp(-1.0, 1.0) * step
-    norm = torch.linalg.vector_norm(a, dim=-1, keepdim=True)
-    a = a * (step / norm.clamp_min(step)).clamp_max(1.0)
+    a = xp.astype(action, uavs.dtype)
+    a = xp.where(xp.isnan(a), 0.0, a).clip(-1.0, 1.0) * step
+    norm = xp.linalg.vector_norm(a, axis=-1, keepdims=True)
+    a = a * (step / norm.clip(min=step))  # a factor <= 1
     raw = uavs + a
     z = raw[..., 2]
     left = (z < l_min_m) | (z > l_max_m)
-    new = torch.cat([raw[..., :2], z.clamp(l_min_m, l_max_m).unsqueeze(-1)], -1)
+    new = xp.concat([raw[..., :2], z.clip(l_min_m, l_max_m)[..., None]], axis=-1)
     return new, new - uavs, left
 
 

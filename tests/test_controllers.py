@@ -148,11 +148,11 @@ def test_controllers_on_every_front_end():
     ref = rollout(Simulator(IRSUAVParallelEnv(**kw).cfg, 1), GreedyController())
     for env in (IRSUAVParallelEnv(**kw), IRSUAVBatchedEnv(1, **kw)):
         res = rollout(env, GreedyController())
-        torch.testing.assert_close(res.min_rate, ref.min_rate, rtol=1e-5, atol=0)
+        torch.testing.assert_close(res.min_rate_bps, ref.min_rate_bps, rtol=1e-5, atol=0)
     env = IRSUAVBatchedEnv(1, **kw)
     td = env.rollout(6, ControllerPolicy(GreedyController(), env))
     torch.testing.assert_close(
-        td["next", "min_rate"][0, :, 0].double(), ref.min_rate[:, 0], rtol=1e-5, atol=0
+        td["next", "min_rate"][0, :, 0].double(), ref.min_rate_bps[:, 0], rtol=1e-5, atol=0
     )
     assert float(ref.objective[0]) > float(
         rollout(Simulator(IRSUAVParallelEnv(**kw).cfg, 1), StaticController()).objective[0]

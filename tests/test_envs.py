@@ -1,4 +1,5 @@
-"""PettingZoo and TorchRL front-ends: official API checkers, key parity, agreement, resets, render."""
+"""PettingZoo and TorchRL front-ends: official API checkers, key parity, agreement, resets,
+render."""
 
 from __future__ import annotations
 
@@ -16,7 +17,6 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper  # noqa: E402
 from torchrl.envs.utils import check_env_specs, step_mdp  # noqa: E402
 
 SMALL = {"nx": 4, "ny": 4}
-
 
 
 def _wrap(env):
@@ -59,7 +59,9 @@ def test_keyword_overrides_and_spaces():
     _, rew, _, _, infos = env.step({a: np.ones(3, np.float32) for a in env.agents})
     assert len(set(rew.values())) == 1  # shared reward
     inf = infos["uav_2"]
-    assert inf["rates"].shape == (8,) and float(inf["min_rate"]) == pytest.approx(float(inf["rates"].min()))
+    assert inf["rates"].shape == (8,) and float(inf["min_rate"]) == pytest.approx(
+        float(inf["rates"].min())
+    )
     # each UAV's 16 elements are split over the trains
     assert sum(float(infos[a]["elements_per_train"].sum()) for a in env.possible_agents) == 3 * 16
 
@@ -109,7 +111,14 @@ def test_batched_keys_match_wrapper():
         assert tw[k].shape[1:] == tb[k].shape[2:], k
         assert tw[k].dtype == tb[k].dtype, k
     assert tb["uav"].batch_size == torch.Size([4, 3, 3])
-    for key in [("uav", "done"), ("uav", "terminated"), ("uav", "truncated"), "done", "terminated", "truncated"]:
+    for key in [
+        ("uav", "done"),
+        ("uav", "terminated"),
+        ("uav", "truncated"),
+        "done",
+        "terminated",
+        "truncated",
+    ]:
         assert key in bt.done_keys
     assert ("uav", "reward") in bt.reward_keys and ("uav", "action") in bt.action_keys
 
@@ -126,10 +135,14 @@ def test_front_ends_agree():
     acts = _random_actions(15, 1, 2, seed=4)
     pz = IRSUAVParallelEnv(**kw)
     pz.reset(seed=7)
-    obs, info = pz.reset()  # set_seed(7) + reset() on the TorchRL side: the second episode of seed 7
+    obs, info = (
+        pz.reset()
+    )  # set_seed(7) + reset() on the TorchRL side: the second episode of seed 7
     pz_obs, pz_rew, pz_rate, pz_done = [np.stack([obs[a] for a in pz.possible_agents])], [], [], []
     for k in range(15):
-        obs, rew, term, trunc, info = pz.step({a: acts[k, 0, i].numpy() for i, a in enumerate(pz.possible_agents)})
+        obs, rew, term, trunc, info = pz.step(
+            {a: acts[k, 0, i].numpy() for i, a in enumerate(pz.possible_agents)}
+        )
         pz_obs.append(np.stack([obs[a] for a in obs]))
         pz_rew.append(rew["uav_0"])
         pz_rate.append(info["uav_0"]["rates"])
@@ -182,7 +195,9 @@ def test_batch_does_not_mix_environments():
         pz = IRSUAVParallelEnv(**kw)
         pz.reset(seed=0)
         for k in range(8):
-            _, r, _, _, info = pz.step({a: acts[k, b, i].numpy() for i, a in enumerate(pz.possible_agents)})
+            _, r, _, _, info = pz.step(
+                {a: acts[k, b, i].numpy() for i, a in enumerate(pz.possible_agents)}
+            )
             assert r["uav_0"] == pytest.approx(float(rew[k][b]), rel=1e-5)
             assert float(info["uav_0"]["min_rate"]) == pytest.approx(float(mr[k][b]), rel=1e-5)
 

@@ -86,10 +86,6 @@ from marl_irs.assignment.fast import FAST_CHUNK
 from marl_irs.assignment.refine import FAST_REFINE_GAP
 from marl_irs.assignment.wrappers import phases, rates
 
-_fast_factored = fast_factored  # TEMP alias for sim.py, removed by the coordinator
-_solve_fast_unchecked = solve_fast_unchecked  # TEMP alias for sim.py, removed by the coordinator
-_count_split = count_split  # TEMP alias for tests/test_sim_np.py, removed by the coordinator
-
 __all__ = [
     "Assignment",
     "AssignmentNotProvenWarning",

@@ -4,7 +4,8 @@
 * :mod:`marl_irs.config.channel_params`: :class:`ChannelParams` (table 1), the rate and
   path-loss model names and the dB helpers;
 * :mod:`marl_irs.config.env`: the scenario (:class:`EnvConfig` and its parts);
-* :mod:`marl_irs.config.from_dict`: :func:`env_config_from_dict` (``configs/env/*.yaml``).
+* :mod:`marl_irs.config.from_dict`: :func:`env_config_from_dict` (``configs/env/*.yaml``) and
+  :func:`build_config` (a base config with keyword overrides, as the environments take them).
 
 Nothing here imports from ``marl_irs`` outside this package.
 """
@@ -29,7 +30,7 @@ from marl_irs.config.env import (
     UAVConfig,
     paper_config,
 )
-from marl_irs.config.from_dict import env_config_from_dict
+from marl_irs.config.from_dict import build_config, env_config_from_dict
 from marl_irs.config.validate import ConfigError, check_choice, check_number, check_vector
 
 __all__ = [
@@ -51,6 +52,7 @@ __all__ = [
     "check_vector",
     "db_to_linear",
     "dbm_to_watt",
+    "build_config",
     "env_config_from_dict",
     "paper_config",
     "pattern_gain",

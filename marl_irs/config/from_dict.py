@@ -13,7 +13,7 @@ from marl_irs.config.channel_params import ChannelParams
 from marl_irs.config.env import EnvConfig, RailwayConfig, TrackConfig, UAVConfig
 from marl_irs.config.validate import ConfigError
 
-__all__ = ["env_config_from_dict"]
+__all__ = ["build_config", "env_config_from_dict"]
 
 _NESTED = {"uav": UAVConfig, "train": RailwayConfig, "channel": ChannelParams}
 
@@ -80,3 +80,34 @@ def env_config_from_dict(data: Any, prefix: str = "env") -> EnvConfig:
         if msg.startswith("channel.") and not msg.startswith(f"{prefix}."):
             msg = f"{prefix}.{msg}"
         raise ConfigError(msg) from None
+
+
+_NESTED_KEYS = ("uav", "train", "channel")
+
+
+def build_config(config: EnvConfig | dict | None = None, **overrides: Any) -> EnvConfig:
+    """An :class:`EnvConfig` from a base (``None`` = the paper's) and keyword overrides.
+
+    Nested sections may be overridden with dicts that are merged into the base's, e.g.
+    ``build_config(n_uav=3, uav={"v_max_mps": 30})``. ``None`` values are ignored.
+    """
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if config is None:
+        config = EnvConfig()
+    base = config.to_dict() if isinstance(config, EnvConfig) else dict(config)
+    if not overrides:
+        return config if isinstance(config, EnvConfig) else env_config_from_dict(base)
+    for key, val in overrides.items():
+        if key in _NESTED_KEYS and isinstance(val, dict) and isinstance(base.get(key), dict):
+            base[key] = {**base[key], **val}
+        else:
+            base[key] = val
+    if "n_uav" in overrides and "uav" in base and isinstance(base["uav"], dict):
+        start = base["uav"].get("start_m")
+        if (
+            start is not None
+            and len(start) != overrides["n_uav"]
+            and "start_m" not in (overrides.get("uav") or {})
+        ):
+            base["uav"] = {**base["uav"], "start_m": None}
+    return env_config_from_dict(base)

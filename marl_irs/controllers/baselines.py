@@ -125,7 +125,9 @@ class GreedyController(Controller):
                 sim.uav.unsqueeze(1), act, ucfg.v_max_mps, cfg.dt_s, ucfg.l_min_m, ucfg.l_max_m
             )
             rates_bps, _ = slot_rates(cfg, bs_m, new_m, tpos_m, method=method, seed=0)
-            score = rates_bps.amin(-1) / sim.scale.unsqueeze(1) - ucfg.band_penalty * left.sum(-1)
+            score = rates_bps.amin(-1) / sim.scale_bps.unsqueeze(1) - ucfg.band_penalty * left.sum(
+                -1
+            )
             if u > 1 and ucfg.separation != "none":
                 viol = (pairwise_distance(new_m) < ucfg.min_separation_m).sum((-1, -2)) // 2
                 if ucfg.separation == "penalty":

@@ -155,7 +155,7 @@ def plan_oracle(
         return OraclePlan(start_m.unsqueeze(0), no_slots, 0.0, t0, int(sim.episode[b]))
     trains_m = _future_trains(sim, b, k_n)
     bs_m = sim.bs[b].expand(k_n, 3)
-    penalty_bps = float(sim.scale[b]) * cfg.uav.separation_penalty
+    penalty_bps = float(sim.scale_bps[b]) * cfg.uav.separation_penalty
     sep_mode = cfg.uav.separation if u_n > 1 else "none"
     grid_kw = dict(grid_kw or {})
 

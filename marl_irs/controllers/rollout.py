@@ -19,15 +19,15 @@ class RolloutResult:
     """One episode per environment.
 
     Attributes (``K`` slots run, ``B`` environments):
-        min_rate: ``[K, B]`` ``R̄(k)`` in bit/s (``nan`` after an environment's episode ended).
-        rates: ``[K, B, M]`` train rates.
+        min_rate_bps: ``[K, B]`` ``R̄(k)`` in bit/s (``nan`` after an environment's episode ended).
+        rates_bps: ``[K, B, M]`` train rates.
         reward: ``[K, B]`` rewards (``nan`` after the end).
         positions: ``[K+1, B, U, 3]`` UAV positions from slot 0.
         alive: ``[K, B]`` the slot belongs to the episode.
     """
 
-    min_rate: Tensor
-    rates: Tensor
+    min_rate_bps: Tensor
+    rates_bps: Tensor
     reward: Tensor
     positions: Tensor
     alive: Tensor
@@ -35,7 +35,9 @@ class RolloutResult:
     @property
     def objective(self) -> Tensor:
         """``sum_k R̄(k)`` per environment (bit/s)."""
-        return torch.where(self.alive, self.min_rate, torch.zeros_like(self.min_rate)).sum(0)
+        return torch.where(self.alive, self.min_rate_bps, torch.zeros_like(self.min_rate_bps)).sum(
+            0
+        )
 
     @property
     def episode_return(self) -> Tensor:
@@ -89,7 +91,7 @@ def rollout(
         action = controller(sim)
         if kind == "sim":
             out = sim.step(action)
-            r, mr, rt, done = out.reward, out.min_rate, out.rates, out.done
+            r, mr, rt, done = out.reward, out.min_rate_bps, out.rates_bps, out.done
         elif kind == "pz":
             agents = list(target.agents)
             acts = {

@@ -4,11 +4,9 @@
 * :class:`IRSUAVBatchedEnv`: TorchRL ``EnvBase`` with ``batch_size=[B]``, group ``"uav"``.
 """
 
-#: the agent group of both front-ends' TorchRL keys (``("uav", "observation")``, ...); the one
-#: definition, which training and evaluation import
-GROUP = "uav"
-
-from marl_irs.envs.pettingzoo_env import IRSUAVParallelEnv, build_config  # noqa: E402
+from marl_irs.config import build_config
+from marl_irs.envs.keys import GROUP
+from marl_irs.envs.pettingzoo_env import IRSUAVParallelEnv
 
 __all__ = ["GROUP", "IRSUAVBatchedEnv", "IRSUAVParallelEnv", "build_config"]
 

@@ -18,37 +18,10 @@ import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from marl_irs.config import EnvConfig, env_config_from_dict
+from marl_irs.config import EnvConfig, build_config
 from marl_irs.sim import Simulator
 
-__all__ = ["IRSUAVParallelEnv", "build_config"]
-
-_NESTED = ("uav", "train", "channel")
-
-
-def build_config(config: EnvConfig | dict | None = None, **overrides: Any) -> EnvConfig:
-    """An :class:`EnvConfig` from a base (``None`` = the paper's) and keyword overrides.
-
-    Nested sections may be overridden with dicts that are merged into the base's, e.g.
-    ``build_config(n_uav=3, uav={"v_max_mps": 30})``. ``None`` values are ignored.
-    """
-    overrides = {k: v for k, v in overrides.items() if v is not None}
-    if config is None:
-        config = EnvConfig()
-    base = config.to_dict() if isinstance(config, EnvConfig) else dict(config)
-    if not overrides:
-        return config if isinstance(config, EnvConfig) else env_config_from_dict(base)
-    for key, val in overrides.items():
-        if key in _NESTED and isinstance(val, dict) and isinstance(base.get(key), dict):
-            base[key] = {**base[key], **val}
-        else:
-            base[key] = val
-    if "n_uav" in overrides and "uav" in base and isinstance(base["uav"], dict):
-        start = base["uav"].get("start_m")
-        if start is not None and len(start) != overrides["n_uav"] and "start_m" not in (overrides.get("uav") or {}):
-            base["uav"] = {**base["uav"], "start_m": None}
-    return env_config_from_dict(base)
-
+__all__ = ["IRSUAVParallelEnv"]
 
 class IRSUAVParallelEnv(ParallelEnv):
     """UAV-IRS relaying to high-speed trains as a PettingZoo ``ParallelEnv``.
@@ -65,7 +38,12 @@ class IRSUAVParallelEnv(ParallelEnv):
             (``uav={"v_max_mps": 30}``).
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "name": "irs_uav_v0", "render_fps": 4, "is_parallelizable": True}
+    metadata = {
+        "render_modes": ["rgb_array", "human"],
+        "name": "irs_uav_v0",
+        "render_fps": 4,
+        "is_parallelizable": True,
+    }
 
     def __init__(
         self,
@@ -78,14 +56,22 @@ class IRSUAVParallelEnv(ParallelEnv):
         **overrides: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode = {render_mode!r} is not allowed: choose one of {self.metadata['render_modes']} or None")
+            raise ValueError(
+                f"render_mode = {render_mode!r} is not allowed: choose one of "
+                f"{self.metadata['render_modes']} or None"
+            )
         self.cfg = build_config(config, n_uav=n_uav, n_train=n_train, **overrides)
         self.render_mode = render_mode
         self.sim = Simulator(self.cfg, 1, seed=seed, record_paths=True, executor=executor)
         self.possible_agents = [f"uav_{i}" for i in range(self.cfg.n_uav)]
         self.agents = list(self.possible_agents)
-        self._obs_spaces = {a: spaces.Box(-np.inf, np.inf, (self.sim.obs_dim,), np.float32) for a in self.possible_agents}
-        self._act_spaces = {a: spaces.Box(-1.0, 1.0, (3,), np.float32) for a in self.possible_agents}
+        self._obs_spaces = {
+            a: spaces.Box(-np.inf, np.inf, (self.sim.obs_dim,), np.float32)
+            for a in self.possible_agents
+        }
+        self._act_spaces = {
+            a: spaces.Box(-1.0, 1.0, (3,), np.float32) for a in self.possible_agents
+        }
         self.state_space = spaces.Box(-np.inf, np.inf, (self.sim.state_dim,), np.float32)
         self._zero_action = np.zeros(3, dtype=np.float32)
         self._figure = None
@@ -101,8 +87,8 @@ class IRSUAVParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------ API
     def _infos(self) -> dict[str, dict[str, np.ndarray]]:
         sim = self.sim
-        rates = sim.rates.numpy()[0].astype(np.float32)
-        min_rate = np.float32(sim.min_rate.numpy()[0])
+        rates = sim.rates_bps.numpy()[0].astype(np.float32)
+        min_rate = np.float32(sim.min_rate_bps.numpy()[0])
         split = sim.elements_per_train_np().astype(np.float32)
         return {
             a: {"rates": rates.copy(), "min_rate": min_rate, "elements_per_train": split[i]}
@@ -128,12 +114,21 @@ class IRSUAVParallelEnv(ParallelEnv):
             return {}, {}, {}, {}, {}
         unknown = set(actions) - set(self.possible_agents)
         if unknown:
-            raise ValueError(f"actions for unknown agents {sorted(unknown)}: agents are {self.possible_agents}")
+            raise ValueError(
+                f"actions for unknown agents {sorted(unknown)}: agents are {self.possible_agents}"
+            )
         zero = self._zero_action
         if len(self.possible_agents) == 1:
-            act = np.asarray(actions.get(self.possible_agents[0], zero), dtype=np.float32).reshape(1, 3)
+            act = np.asarray(actions.get(self.possible_agents[0], zero), dtype=np.float32).reshape(
+                1, 3
+            )
         else:
-            act = np.stack([np.asarray(actions.get(a, zero), dtype=np.float32).reshape(3) for a in self.possible_agents])
+            act = np.stack(
+                [
+                    np.asarray(actions.get(a, zero), dtype=np.float32).reshape(3)
+                    for a in self.possible_agents
+                ]
+            )
         out = self.sim.step_arrays(act)
         self.last_step = out
         agents = self.agents

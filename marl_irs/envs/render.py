@@ -13,14 +13,25 @@ from matplotlib.figure import Figure
 
 __all__ = ["render_frame", "show_frame"]
 
-_UAV_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
+_UAV_COLOURS = (
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:red",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+)
 
 
 def _c(u: int) -> str:
     return _UAV_COLOURS[u % len(_UAV_COLOURS)]
 
 
-def render_frame(sim, index: int = 0, *, dpi: int = 80, size_in: tuple[float, float] = (12.0, 4.5)) -> np.ndarray:
+def render_frame(
+    sim, index: int = 0, *, dpi: int = 80, size_in: tuple[float, float] = (12.0, 4.5)
+) -> np.ndarray:
     """RGB frame ``[H, W, 3]`` uint8 of environment ``index`` of ``sim`` (its current slot).
 
     UAV paths need ``Simulator(record_paths=True)``; without it only the current positions
@@ -37,9 +48,13 @@ def render_frame(sim, index: int = 0, *, dpi: int = 80, size_in: tuple[float, fl
         uav = sim.uav[i].double().cpu().numpy()
         bs = sim.bs[i].double().cpu().numpy()
         verts = sim.trains.vertices[i].double().cpu().numpy()  # [K, P, 3]
-        rates = sim.rates[i].double().cpu().numpy()
+        rates = sim.rates_bps[i].double().cpu().numpy()
         split = sim.elements_per_train()[i].cpu().numpy()  # [U, M]
-        path = sim.path[i, : min(t, sim.horizon) + 1].double().cpu().numpy() if getattr(sim, "record_paths", False) else uav[None]
+        path = (
+            sim.path[i, : min(t, sim.horizon) + 1].double().cpu().numpy()
+            if getattr(sim, "record_paths", False)
+            else uav[None]
+        )
     n_uav, n_train = uav.shape[0], tpos.shape[0]
 
     fig = Figure(figsize=size_in, dpi=dpi)
@@ -53,8 +68,11 @@ def render_frame(sim, index: int = 0, *, dpi: int = 80, size_in: tuple[float, fl
     ys = np.concatenate([[y0, y1, bs[1]], path[..., 1].ravel()])
     mx, my = 0.25 * (xs.max() - xs.min()) + 50.0, 0.25 * (ys.max() - ys.min()) + 50.0
     xlim, ylim = (xs.min() - mx, xs.max() + mx), (ys.min() - my, ys.max() + my)
-    ax.add_patch(__import__("matplotlib.patches", fromlist=["Rectangle"]).Rectangle(
-        (x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", ec="0.6", lw=0.8))
+    ax.add_patch(
+        __import__("matplotlib.patches", fromlist=["Rectangle"]).Rectangle(
+            (x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", ec="0.6", lw=0.8
+        )
+    )
     for k in range(verts.shape[0]):
         ax.plot(verts[k, :, 0], verts[k, :, 1], color="0.35", lw=1.2, zorder=1)
     ax.plot(bs[0], bs[1], marker="^", ms=11, color="black", ls="none", label="BS", zorder=4)
@@ -64,20 +82,51 @@ def render_frame(sim, index: int = 0, *, dpi: int = 80, size_in: tuple[float, fl
         cx, cy = np.clip(px, *xlim), np.clip(py, *ylim)
         speed = np.linalg.norm(tvel[m, :2]) + 1e-9
         dx, dy = tvel[m, 0] / speed, tvel[m, 1] / speed
-        ax.plot(cx, cy, marker="s" if inside else ">" if dx > 0 else "<", ms=8, color="crimson", mfc="crimson" if inside else "white", ls="none", zorder=3)
-        ax.annotate("", (cx + 0.06 * (xlim[1] - xlim[0]) * dx, cy + 0.06 * (ylim[1] - ylim[0]) * dy), (cx, cy),
-                    arrowprops={"arrowstyle": "->", "color": "crimson", "lw": 1.0})
-        ax.text(cx, cy + 0.03 * (ylim[1] - ylim[0]) * (1 if m % 2 == 0 else -2), f"T{m}" + ("" if inside else f" ({px:.0f} m)"), fontsize=7, color="crimson", ha="center")
+        ax.plot(
+            cx,
+            cy,
+            marker="s" if inside else ">" if dx > 0 else "<",
+            ms=8,
+            color="crimson",
+            mfc="crimson" if inside else "white",
+            ls="none",
+            zorder=3,
+        )
+        ax.annotate(
+            "",
+            (cx + 0.06 * (xlim[1] - xlim[0]) * dx, cy + 0.06 * (ylim[1] - ylim[0]) * dy),
+            (cx, cy),
+            arrowprops={"arrowstyle": "->", "color": "crimson", "lw": 1.0},
+        )
+        ax.text(
+            cx,
+            cy + 0.03 * (ylim[1] - ylim[0]) * (1 if m % 2 == 0 else -2),
+            f"T{m}" + ("" if inside else f" ({px:.0f} m)"),
+            fontsize=7,
+            color="crimson",
+            ha="center",
+        )
     for u in range(n_uav):
         ax.plot(path[:, u, 0], path[:, u, 1], color=_c(u), lw=1.5, zorder=2)
-        ax.plot(uav[u, 0], uav[u, 1], marker="o", ms=9, color=_c(u), ls="none", zorder=5, label=f"uav_{u}")
+        ax.plot(
+            uav[u, 0],
+            uav[u, 1],
+            marker="o",
+            ms=9,
+            color=_c(u),
+            ls="none",
+            zorder=5,
+            label=f"uav_{u}",
+        )
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.legend(loc="upper right", fontsize=7, framealpha=0.7)
-    ax.set_title(f"slot {t}/{sim.horizon}   R̄ = {float(sim.min_rate[i]):.3g} bit/s", fontsize=10)
+    ax.set_title(
+        f"slot {t}/{sim.horizon}   R̄ = {float(sim.min_rate_bps[i]):.3g} bit/s", fontsize=10
+    )
 
     # ---- altitude
     ks = np.arange(path.shape[0])
@@ -99,7 +148,15 @@ def render_frame(sim, index: int = 0, *, dpi: int = 80, size_in: tuple[float, fl
         ae.bar(xt, split[u], bottom=bottom, color=_c(u), label=f"uav_{u}")
         bottom += split[u]
     for m in range(n_train):
-        ae.text(m, bottom[m], f"{rates[m]:.2g}", ha="center", va="bottom", fontsize=7, rotation=90 if n_train > 6 else 0)
+        ae.text(
+            m,
+            bottom[m],
+            f"{rates[m]:.2g}",
+            ha="center",
+            va="bottom",
+            fontsize=7,
+            rotation=90 if n_train > 6 else 0,
+        )
     ae.set_xticks(xt, [f"T{m}" for m in range(n_train)], fontsize=7)
     ae.set_ylim(0, max(bottom.max(), 1) * 1.3)
     ae.set_ylabel("elements")

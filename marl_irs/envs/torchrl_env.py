@@ -38,9 +38,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from marl_irs.config import EnvConfig
-from marl_irs.envs import GROUP
-from marl_irs.envs.pettingzoo_env import build_config
+from marl_irs.config import EnvConfig, build_config
+from marl_irs.envs.keys import GROUP
 from marl_irs.sim import Simulator, StepOutput
 
 __all__ = ["IRSUAVBatchedEnv"]
@@ -86,7 +85,9 @@ class IRSUAVBatchedEnv(EnvBase):
         cfg = build_config(config, n_uav=n_uav, n_train=n_train, **overrides)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.cfg = cfg
-        self.sim = Simulator(cfg, num_envs, device=device, dtype=dtype, seed=seed, record_paths=record_paths)
+        self.sim = Simulator(
+            cfg, num_envs, device=device, dtype=dtype, seed=seed, record_paths=record_paths
+        )
         self.n_agents = cfg.n_uav
         self._make_specs()
 
@@ -103,7 +104,12 @@ class IRSUAVBatchedEnv(EnvBase):
             return Categorical(n=2, shape=(b, *shape), dtype=torch.bool, device=dev)
 
         self.action_spec = Composite(
-            {GROUP: Composite({"action": Bounded(-1.0, 1.0, shape=(b, u, 3), dtype=f32, device=dev)}, shape=(b, u))},
+            {
+                GROUP: Composite(
+                    {"action": Bounded(-1.0, 1.0, shape=(b, u, 3), dtype=f32, device=dev)},
+                    shape=(b, u),
+                )
+            },
             shape=(b,),
         )
         info = Composite(
@@ -111,20 +117,27 @@ class IRSUAVBatchedEnv(EnvBase):
         )
         self.observation_spec = Composite(
             {
-                GROUP: Composite({"observation": unb(u, self.sim.obs_dim), "info": info}, shape=(b, u)),
+                GROUP: Composite(
+                    {"observation": unb(u, self.sim.obs_dim), "info": info}, shape=(b, u)
+                ),
                 "state": unb(self.sim.state_dim),
                 "min_rate": unb(1),
                 "rates": unb(m),
             },
             shape=(b,),
         )
-        self.reward_spec = Composite({GROUP: Composite({"reward": unb(u, 1)}, shape=(b, u))}, shape=(b,))
+        self.reward_spec = Composite(
+            {GROUP: Composite({"reward": unb(u, 1)}, shape=(b, u))}, shape=(b,)
+        )
         self.done_spec = Composite(
             {
                 "done": flag(1),
                 "terminated": flag(1),
                 "truncated": flag(1),
-                GROUP: Composite({"done": flag(u, 1), "terminated": flag(u, 1), "truncated": flag(u, 1)}, shape=(b, u)),
+                GROUP: Composite(
+                    {"done": flag(u, 1), "terminated": flag(u, 1), "truncated": flag(u, 1)},
+                    shape=(b, u),
+                ),
             },
             shape=(b,),
         )
@@ -134,8 +147,8 @@ class IRSUAVBatchedEnv(EnvBase):
         sim = self.sim
         b, u = self.batch_size[0], self.n_agents
         f32 = torch.float32
-        rates = sim.rates.to(f32)
-        min_rate = sim.min_rate.to(f32)
+        rates = sim.rates_bps.to(f32)
+        min_rate = sim.min_rate_bps.to(f32)
         # per-agent copies are materialised (not stride-0 views) so consumers may write in place
         info = TensorDict(
             {
@@ -155,7 +168,11 @@ class IRSUAVBatchedEnv(EnvBase):
         }
 
     def _output(
-        self, obs: torch.Tensor, reward: torch.Tensor | None, terminated: torch.Tensor, truncated: torch.Tensor
+        self,
+        obs: torch.Tensor,
+        reward: torch.Tensor | None,
+        terminated: torch.Tensor,
+        truncated: torch.Tensor,
     ) -> TensorDict:
         b, u = self.batch_size[0], self.n_agents
         o = self._observations(obs)

@@ -1,4 +1,4 @@
-"""The single-environment numpy executor (marl_irs.sim_np) against the torch core it mirrors."""
+"""The single-environment numpy executor (marl_irs.sim.single) against the torch core it mirrors."""
 
 from __future__ import annotations
 
@@ -9,19 +9,18 @@ import numpy as np
 import pytest
 import torch
 
-from marl_irs.assignment import _count_split, solve
+from marl_irs.assignment import count_split, solve
 from marl_irs.channel import ChannelParams, element_weights
 from marl_irs.config import EnvConfig
-from marl_irs.envs import IRSUAVParallelEnv
-from marl_irs.envs.pettingzoo_env import build_config
+from marl_irs.envs import IRSUAVParallelEnv, build_config
 from marl_irs.sim import Simulator
-from marl_irs.sim_np import fill_class
+from marl_irs.sim.single import fill_class
 
 SMALL = {"nx": 3, "ny": 3}
 
 
 def _executor(cfg: EnvConfig, seed: int = 0):
-    return Simulator(cfg, 1, seed=seed, executor="numpy")._np
+    return Simulator(cfg, 1, seed=seed, executor="numpy").single
 
 
 def _geometry(g: torch.Generator, n: int, n_uav: int, n_train: int, dtype=torch.float64):
@@ -31,10 +30,22 @@ def _geometry(g: torch.Generator, n: int, n_uav: int, n_train: int, dtype=torch.
     out = []
     for i in range(n):
         bs = torch.tensor([550.0, 350.0, 0.0], dtype=dtype)
-        uav = torch.stack([torch.rand(n_uav, generator=g) * 1100, torch.rand(n_uav, generator=g) * 700,
-                           50 + torch.rand(n_uav, generator=g) * 300], -1).to(dtype)
-        tr = torch.stack([torch.rand(n_train, generator=g) * 1100 - 200, torch.rand(n_train, generator=g) * 20 - 10,
-                          torch.zeros(n_train)], -1).to(dtype)
+        uav = torch.stack(
+            [
+                torch.rand(n_uav, generator=g) * 1100,
+                torch.rand(n_uav, generator=g) * 700,
+                50 + torch.rand(n_uav, generator=g) * 300,
+            ],
+            -1,
+        ).to(dtype)
+        tr = torch.stack(
+            [
+                torch.rand(n_train, generator=g) * 1100 - 200,
+                torch.rand(n_train, generator=g) * 20 - 10,
+                torch.zeros(n_train),
+            ],
+            -1,
+        ).to(dtype)
         kind = i % 6
         if kind == 1:
             tr[0, :2] = uav[0, :2]
@@ -49,7 +60,9 @@ def _geometry(g: torch.Generator, n: int, n_uav: int, n_train: int, dtype=torch.
     return out
 
 
-@pytest.mark.parametrize("model,far,n_uav", list(itertools.product(["additive", "coherent"], [False, True], [1, 2])))
+@pytest.mark.parametrize(
+    "model,far,n_uav", list(itertools.product(["additive", "coherent"], [False, True], [1, 2]))
+)
 def test_weights_match_element_weights(model, far, n_uav):
     """Per-element weights equal marl_irs.channel.element_weights (float64 to 1e-9, float32 to
     1e-5), finite and >= 0, including a UAV above a train, blocked links and near-zero distances."""
@@ -57,7 +70,7 @@ def test_weights_match_element_weights(model, far, n_uav):
     g = torch.Generator().manual_seed(3)
     for dtype, rtol in ((torch.float64, 1e-9), (torch.float32, 1e-5)):
         cfg = EnvConfig(n_uav=n_uav, n_train=3, channel=ch, rate_model=model)
-        ex = Simulator(cfg, 1, seed=0, dtype=dtype, executor="numpy")._np
+        ex = Simulator(cfg, 1, seed=0, dtype=dtype, executor="numpy").single
         for bs, uav, tr in _geometry(g, 12, n_uav, 3, dtype):
             ref = element_weights(bs, uav, tr, ch, model).numpy()
             got = ex.weights(bs.numpy(), uav.numpy(), tr.numpy())
@@ -68,8 +81,8 @@ def test_weights_match_element_weights(model, far, n_uav):
                 assert got.strides[0] == 0  # the stride-0 view the fast solver recognises
 
 
-def test_fill_class_is_count_split_and_optimal():
-    """Counts equal the torch core's _count_split on random weights, and match enumeration of
+def test_fill_class_iscount_split_and_optimal():
+    """Counts equal the torch core's count_split on random weights, and match enumeration of
     every split on small ones."""
     rng = np.random.default_rng(0)
     for _ in range(400):
@@ -79,11 +92,15 @@ def test_fill_class_is_count_split_and_optimal():
         if rng.random() < 0.3:
             h[:] = h[0]  # ties
         k = fill_class(h, n)
-        ref = _count_split(torch.from_numpy(h)[None], n)[0].numpy()
+        ref = count_split(torch.from_numpy(h)[None], n)[0].numpy()
         assert k.sum() == n and (k >= 0).all()
         np.testing.assert_array_equal(k, ref)
         if m <= 3 and n <= 12:
-            best = max(min(c * x for c, x in zip(cs, h)) for cs in itertools.product(range(n + 1), repeat=m) if sum(cs) == n)
+            best = max(
+                min(c * x for c, x in zip(cs, h))
+                for cs in itertools.product(range(n + 1), repeat=m)
+                if sum(cs) == n
+            )
             assert (k * h).min() == pytest.approx(best, rel=1e-12)
 
 
@@ -121,7 +138,9 @@ CONFIGS = [
 ]
 
 
-@pytest.mark.parametrize("kw", CONFIGS, ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()) or "paper")
+@pytest.mark.parametrize(
+    "kw", CONFIGS, ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()) or "paper"
+)
 def test_rollouts_match_torch_executor(kw):
     """Same seed and actions (many outside [-1, 1], NaN): the numpy and torch executors give
     the same trajectories, rates, rewards and flags over two episodes. One UAV with ``fast``
@@ -140,18 +159,18 @@ def test_rollouts_match_torch_executor(kw):
         oa, ob = a.step(act), b.step(act)
         if own:
             torch.testing.assert_close(b.uav, a.uav, rtol=0, atol=2e-4)
-            for f in ("rates", "min_rate", "reward"):
+            for f in ("rates_bps", "min_rate_bps", "reward"):
                 torch.testing.assert_close(getattr(ob, f), getattr(oa, f), rtol=2e-5, atol=1e-9)
             torch.testing.assert_close(ob.obs, oa.obs, rtol=1e-4, atol=1e-5)
         else:
             assert torch.equal(b.uav, a.uav)
             assert torch.equal(ob.train_of, oa.train_of)
-            torch.testing.assert_close(ob.rates, oa.rates, rtol=1e-6, atol=0)
+            torch.testing.assert_close(ob.rates_bps, oa.rates_bps, rtol=1e-6, atol=0)
             torch.testing.assert_close(ob.reward, oa.reward, rtol=1e-5, atol=1e-7)
             torch.testing.assert_close(ob.obs, oa.obs, rtol=1e-5, atol=1e-6)
         for f in ("terminated", "truncated", "left_band", "separation_violations"):
             assert torch.equal(getattr(ob, f), getattr(oa, f)), f
-        for x in (ob.obs, ob.reward, ob.rates, ob.penalty):
+        for x in (ob.obs, ob.reward, ob.rates_bps, ob.penalty):
             assert x.shape[0] == 1 and torch.isfinite(x).all()
         assert ob.obs.dtype == oa.obs.dtype and ob.train_of.dtype == oa.train_of.dtype
         assert torch.equal(b.t, a.t) and torch.equal(b.done, a.done)
@@ -167,7 +186,9 @@ def test_executor_choice_and_errors():
     assert Simulator(cfg, 1).executor == "numpy"
     assert Simulator(cfg, 2).executor == "torch"
     assert Simulator(cfg, 1, executor="torch").executor == "torch"
-    with pytest.raises(ValueError, match="executor = 'numpy' cannot run this simulator: batch_size = 3"):
+    with pytest.raises(
+        ValueError, match="executor = 'numpy' cannot run this simulator: batch_size = 3"
+    ):
         Simulator(cfg, 3, executor="numpy")
     with pytest.raises(ValueError, match="executor = 'jax' is not allowed"):
         Simulator(cfg, 1, executor="jax")
@@ -201,7 +222,10 @@ def test_parallel_env_executors_agree_and_stay_finite():
         prev = env.sim.uav.clone()
         obs, rew, term, trunc, info = env.step({"uav_0": a})
         assert np.isfinite(obs["uav_0"]).all() and math.isfinite(rew["uav_0"])
-        assert np.isfinite(info["uav_0"]["rates"]).all() and info["uav_0"]["elements_per_train"].sum() == cfg.n_elements
+        assert (
+            np.isfinite(info["uav_0"]["rates"]).all()
+            and info["uav_0"]["elements_per_train"].sum() == cfg.n_elements
+        )
         assert float(torch.linalg.vector_norm(env.sim.uav - prev)) <= step * (1 + 1e-5)
         assert lo <= float(env.sim.uav[0, 0, 2]) <= hi
         if k < 400:  # the torch executor on the same episode

@@ -1,0 +1,30 @@
+"""The simulator layer: one slot's physics (:mod:`~marl_irs.sim.slot`), the slot's
+bookkeeping written once for numpy and torch (:mod:`~marl_irs.sim.rules`), the two numpy
+kernels of one environment (:mod:`~marl_irs.sim.single`) and the batched
+:class:`~marl_irs.sim.core.Simulator` (:mod:`~marl_irs.sim.core`)."""
+
+from marl_irs.sim.core import EXECUTORS, Simulator
+from marl_irs.sim.rules import StepArrays, StepOutput, count_violations, hard_separation
+from marl_irs.sim.slot import (
+    assign,
+    channel_weights,
+    elements_per_train,
+    reward_scale,
+    slot_rates,
+    slot_rates_and_counts,
+)
+
+__all__ = [
+    "EXECUTORS",
+    "Simulator",
+    "StepArrays",
+    "StepOutput",
+    "assign",
+    "channel_weights",
+    "count_violations",
+    "elements_per_train",
+    "hard_separation",
+    "reward_scale",
+    "slot_rates",
+    "slot_rates_and_counts",
+]

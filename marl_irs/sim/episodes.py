@@ -1,0 +1,148 @@
+"""Episode starts of :class:`marl_irs.sim.Simulator`: scenario sampling and (partial) resets.
+
+A mixin holding the reset half of the simulator's state handling; the step half is in
+:mod:`marl_irs.sim.core`, which documents the state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from torch import Tensor
+
+from marl_irs.geometry import TrackSegments, TrainState, point_on_segments, track_segments
+from marl_irs.scenario import Scenario, make_scenarios, scenario_to
+
+__all__ = ["EpisodeStarts"]
+
+
+class EpisodeStarts:
+    """``sample_scenarios`` and ``reset`` of :class:`marl_irs.sim.Simulator` (which sets the
+    attributes these methods read)."""
+
+    def sample_scenarios(self, n: int) -> Scenario:
+        """``n`` initial conditions of ``cfg.layout`` (random ones from the generator)."""
+        if self._paper is not None:
+            p = self._paper
+            t = p.trains
+            trains = TrainState(
+                t.vertices.expand(n, -1, -1, -1),
+                t.cum_len.expand(n, -1, -1),
+                t.track_of.expand(n, -1),
+                t.s_m.expand(n, -1),
+                t.v_mps.expand(n, -1),
+            )
+            return Scenario(p.bs_m.expand(n, -1), p.uav_start_m.expand(n, -1, -1), trains)
+        return make_scenarios(self.cfg, n, self.generator, self.dtype, self.device)
+
+    def reset(
+        self, mask: Tensor | None = None, seed: int | None = None, scenario: Scenario | None = None
+    ) -> Tensor:
+        """Start new episodes in the environments of ``mask`` (``[B]`` bool; ``None`` = all).
+
+        Args:
+            mask: environments to reset; the others keep their state.
+            seed: reseed the generator first (reproducible random layouts).
+            scenario: initial conditions to use instead of sampling (batch = number reset).
+
+        Returns:
+            the observation ``[B, U, obs_dim]`` of all environments.
+        """
+        if seed is not None:
+            self.generator.manual_seed(int(seed))
+        full = mask is None or bool(torch.as_tensor(mask).all())
+        if full:
+            idx = None
+            n = self.batch_size
+        else:
+            mask = torch.as_tensor(mask, dtype=torch.bool, device=self.device)
+            idx = mask.reshape(self.batch_size).nonzero().squeeze(-1)
+            n = int(idx.numel())
+            if n == 0:
+                return self.observation()
+        # the paper layout starts every episode alike: one environment keeps its first slot
+        cached = (
+            self.single is not None
+            and scenario is None
+            and self._paper is not None
+            and self.cfg.assignment != "random"
+        )
+        if cached and self._paper_start is not None:
+            sc, seg, pos0, tan0, rates0, train_of0 = self._paper_start
+            counts0 = None  # the numpy executor: counted from train_of
+        else:
+            sc = scenario if scenario is not None else self.sample_scenarios(n)
+            if sc.batch_size != n:
+                raise ValueError(
+                    f"scenario has batch {sc.batch_size}, {n} environments are being reset"
+                )
+            sc = scenario_to(sc, self.dtype, self.device)
+            seg = track_segments(*sc.trains.gathered_tracks())
+            pos0, tan0 = point_on_segments(seg, sc.trains.s_m)
+            rates0, train_of0, counts0 = self._slot_rates(sc.bs_m, sc.uav_start_m, pos0)
+            if cached:  # never written in place: B = 1 resets replace these tensors
+                self._paper_start = (sc, seg, pos0, tan0, rates0, train_of0)
+        if full:
+            self._reset_all(sc, seg, pos0, tan0, rates0, train_of0, counts0)
+        else:
+            self._reset_some(idx, sc, seg, pos0, tan0, rates0, train_of0, counts0)
+        self._views = None  # the step's numpy views of the state (one environment)
+        return self.observation()
+
+    def _reset_all(self, sc, seg, pos0, tan0, rates0, train_of0, counts0) -> None:
+        b, kw = self.batch_size, {"device": self.device}
+        self.bs = sc.bs_m.clone()
+        self.uav = sc.uav_start_m.clone()
+        fields = dataclasses.fields(TrainState)
+        self.trains = TrainState(*(getattr(sc.trains, f.name).clone() for f in fields))
+        self._set_segments(seg)
+        self._tpos, self._tvel = pos0, tan0 * sc.trains.v_mps.unsqueeze(-1)
+        self.t = torch.zeros(b, dtype=torch.long, **kw)
+        self.rates_bps = rates0
+        self.min_rate_bps = rates0.amin(-1)
+        self.train_of = train_of0
+        self._counts = counts0
+        self.scale_bps = torch.full((b,), self.reward_scale_bps, dtype=self.dtype, **kw)
+        self.done = torch.zeros(b, dtype=torch.bool, **kw)
+        first = torch.full((b,), -1, dtype=torch.long, **kw)
+        self.episode = getattr(self, "episode", first) + 1
+        if self.record_paths:
+            shape = (b, self.horizon + 1, self.n_uav, 3)
+            self.path = torch.zeros(shape, dtype=self.dtype, **kw)
+            self.path[:, 0] = self.uav
+
+    def _reset_some(self, idx, sc, seg, pos0, tan0, rates0, train_of0, counts0) -> None:
+        self.bs[idx] = sc.bs_m
+        self.uav[idx] = sc.uav_start_m
+        tr, sv = self.trains, sc.trains
+        p_have, p_new = tr.vertices.shape[-2], sv.vertices.shape[-2]
+        if p_new != p_have:
+            raise ValueError(
+                f"scenario tracks have {p_new} vertices, the simulator's have {p_have}"
+            )
+        for f in dataclasses.fields(TrainState):
+            getattr(tr, f.name)[idx] = getattr(sv, f.name)
+        self._seg.index_put_(idx, seg)
+        self._tpos = self._tpos.index_put((idx,), pos0)
+        self._tvel = self._tvel.index_put((idx,), tan0 * sv.v_mps.unsqueeze(-1))
+        self.t[idx] = 0
+        self.rates_bps[idx] = rates0
+        self.min_rate_bps[idx] = rates0.amin(-1)
+        self.train_of[idx] = train_of0
+        if self._counts is not None and counts0 is not None:
+            self._counts[idx] = counts0
+        else:
+            self._counts = None
+        self.done[idx] = False
+        self.episode[idx] += 1
+        if self.record_paths:
+            self.path[idx] = 0.0
+            self.path[idx, 0] = sc.uav_start_m
+
+    def _set_segments(self, seg: TrackSegments) -> None:
+        self._seg = seg
+        if self.single is not None:  # numpy views, shared with the tensors
+            self._seg_np = TrackSegments(
+                *(getattr(seg, f.name).numpy() for f in dataclasses.fields(TrackSegments))
+            )

@@ -1,0 +1,229 @@
+"""The slot's bookkeeping, written once for both executors: separation, reward, flags and
+observation.
+
+Every function here takes arrays of one namespace (``xp``: numpy for the single-environment
+executor, torch for batches; :func:`array_api_compat.array_namespace`) with the batch first
+(``B``, ``B = 1`` for one environment), and is run by :meth:`marl_irs.sim.Simulator.step` on
+either.
+
+Rewards (``cfg.reward``; docs/model.md explains the choice):
+
+* ``minrate`` (default): ``R̄(k)/scale - band_penalty * #UAVs whose action pushed them out of
+  the band - separation_penalty * #pairs closer than min_separation_m`` (``penalty`` mode).
+  The return is ``sum_k R̄(k)/scale`` minus penalties, so maximising it maximises the
+  objective ``sum_k R̄(k)``. Never terminates; episodes end by truncation at the horizon.
+* ``paper`` (eq. 15): ``-1`` and terminate if a UAV's action left the altitude band; else
+  ``0`` and terminate if ``R̄(k) < R̄(k-1)`` or ``R̄(k) < R0``; else ``(R̄(k) - R̄(k-1))/scale``
+  (``0`` if equal). ``R̄(0)`` is computed at reset at the initial positions. Set
+  ``reward_scale_bps=1`` for the growth in bit/s.
+
+``scale`` is ``cfg.reward_scale_bps`` or, if ``None``, :func:`reward_scale` (mean R̄ of the
+static SU UAV over one episode of this config's paper layout).
+
+Observation of agent ``u`` (``[B, U, obs_dim]``, float, O(1); :meth:`Simulator.obs_layout`)::
+
+    own position (3) | BS (3) | trains x, y (2M) | trains vx, vy (2M) |
+    other UAVs in index order (3(U-1)) | t / horizon (1) | log(1 + R̄(k) / scale) (1)
+
+positions ``(p - area_centre) / L`` with ``L`` the larger half-extent of ``area_m`` (x, y),
+altitudes mapped to ``[-1, 1]`` over the band, velocities divided by ``max(train speed, 1)``.
+The global state for centralised critics is all UAVs (3U) followed by the shared part.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from marl_irs.config import EnvConfig
+from marl_irs.geometry import pairwise_distance
+
+__all__ = [
+    "ObservationFrame",
+    "StepArrays",
+    "StepOutput",
+    "count_violations",
+    "hard_separation",
+    "observation",
+    "reward_and_flags",
+]
+
+
+@dataclass
+class StepOutput:
+    """What one :meth:`Simulator.step` returns (all batched over ``B``).
+
+    Attributes:
+        obs: ``[B, U, obs_dim]`` observations after the step.
+        reward: ``[B]`` shared (cooperative) reward.
+        terminated: ``[B]`` bool, a terminal state of the MDP (paper reward's terminations).
+        truncated: ``[B]`` bool, the horizon was reached (and the slot did not terminate).
+        rates_bps: ``[B, M]`` train rates ``R_m(k)`` in bit/s.
+        min_rate_bps: ``[B]`` ``R̄(k) = min_m R_m(k)`` in bit/s.
+        train_of: ``[B, U*N]`` long, the train each element serves.
+        left_band: ``[B, U]`` bool, the action pushed the UAV out of the altitude band (clamped).
+        separation_violations: ``[B]`` long, UAV pairs closer than ``min_separation_m``.
+        penalty: ``[B]`` the penalties included in ``reward`` (reward units, ``>= 0``).
+    """
+
+    obs: Tensor
+    reward: Tensor
+    terminated: Tensor
+    truncated: Tensor
+    rates_bps: Tensor
+    min_rate_bps: Tensor
+    train_of: Tensor
+    left_band: Tensor
+    separation_violations: Tensor
+    penalty: Tensor
+
+    @property
+    def done(self) -> Tensor:
+        return self.terminated | self.truncated
+
+
+class StepArrays(NamedTuple):
+    """One slot of one environment in numpy: the fields of :class:`StepOutput` without the
+    batch dimension (``reward``, ``min_rate_bps``, ``penalty`` are 0-d arrays)."""
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    rates_bps: np.ndarray
+    min_rate_bps: np.ndarray
+    train_of: np.ndarray
+    left_band: np.ndarray
+    separation_violations: np.ndarray
+    penalty: np.ndarray
+
+    @property
+    def done(self) -> bool:
+        return bool(self.terminated) or bool(self.truncated)
+
+
+def count_violations(uavs: Tensor, dmin: float) -> Tensor:
+    """Pairs of UAVs closer than ``dmin``: ``[..., U, 3] -> [...]`` long."""
+    d = pairwise_distance(uavs)
+    return (d < dmin).sum((-1, -2)) // 2
+
+
+def hard_separation(old: Tensor, new: Tensor, dmin: float) -> Tensor:
+    """Cancel the moves (back to ``old``) of UAVs that would end closer than ``dmin`` to
+    another.
+
+    Repeated until no moved UAV violates (at most ``U`` rounds); pairs that were already
+    too close and did not move stay as they are.
+    """
+    n_uav = old.shape[-2]
+    moved = torch.ones(old.shape[:-1], dtype=torch.bool, device=old.device)
+    for _ in range(n_uav):  # each round cancels >= 1 more move or changes nothing (no sync)
+        pos = torch.where(moved.unsqueeze(-1), new, old)
+        close = pairwise_distance(pos) < dmin
+        cancel = (close & (moved.unsqueeze(-1) | moved.unsqueeze(-2))).any(-1) & moved
+        moved = moved & ~cancel
+    return torch.where(moved.unsqueeze(-1), new, old)
+
+
+def reward_and_flags(
+    xp: Any,
+    cfg: EnvConfig,
+    min_rate_bps: Any,
+    prev_min_rate_bps: Any,
+    left_band: Any,
+    n_violations: Any,
+    scale_bps: Any,
+) -> tuple[Any, Any, Any]:
+    """``(reward [B], terminated [B], penalty [B])`` of a slot (the module docstring defines
+    both rewards).
+
+    Args:
+        xp: the array namespace of the inputs.
+        min_rate_bps: ``R̄(k) [B]``; prev_min_rate_bps: ``R̄(k-1) [B]``.
+        left_band: ``[B, U]`` bool; n_violations: ``[B]`` long (pairs too close).
+        scale_bps: ``[B]`` the reward scale.
+    """
+    ucfg = cfg.uav
+    fdt = min_rate_bps.dtype
+    sep_penalty = cfg.n_uav > 1 and ucfg.separation == "penalty"
+    if cfg.reward == "minrate":
+        penalty = ucfg.band_penalty * xp.astype(left_band.sum(-1), fdt)
+        if sep_penalty:
+            penalty = penalty + ucfg.separation_penalty * xp.astype(n_violations, fdt)
+        reward = min_rate_bps / scale_bps - penalty
+        return reward, xp.zeros_like(min_rate_bps, dtype=xp.bool), penalty
+    out = left_band.any(-1)
+    fell = (min_rate_bps < prev_min_rate_bps) | (min_rate_bps < cfg.r0_bps)
+    gain = (min_rate_bps - prev_min_rate_bps) / scale_bps
+    grew = xp.where(min_rate_bps > prev_min_rate_bps, gain, 0.0)
+    reward = xp.where(out, -1.0, xp.where(fell, 0.0, grew))
+    penalty = xp.astype(out, fdt)
+    if sep_penalty:
+        sep = ucfg.separation_penalty * xp.astype(n_violations, fdt)
+        reward = reward - sep
+        penalty = sep + penalty
+    return reward, out | fell, penalty
+
+
+@dataclass(frozen=True)
+class ObservationFrame:
+    """The normalisation of the observation (module docstring),
+    in one namespace: ``centre [3]`` and ``inv [3]`` (area centre and inverse half-extents,
+    altitude over the band), ``inv_v`` (1 / train speed), ``others [U, U-1]`` (the other UAVs'
+    indices of each agent), ``horizon`` and the float dtype."""
+
+    centre: Any
+    inv: Any
+    inv_v: float
+    others: Any
+    horizon: int
+    dtype: Any
+
+
+def shared_parts(
+    xp: Any,
+    f: ObservationFrame,
+    uav: Any,
+    bs: Any,
+    tpos: Any,
+    tvel: Any,
+    t: Any,
+    min_rate_bps: Any,
+    scale_bps: Any,
+) -> tuple[Any, Any, Any]:
+    """Normalised UAV positions ``[B, U, 3]``, the part common to all agents ``[B, S]``
+    (BS, trains x y, trains vx vy) and the tail ``[B, 2]`` (t / horizon, log(1 + R̄ / scale))."""
+    b = uav.shape[0]
+    own = (uav - f.centre) * f.inv
+    bs_n = (bs - f.centre) * f.inv
+    tr = ((tpos[..., :2] - f.centre[:2]) * f.inv[:2]).reshape(b, -1)
+    tv = (tvel[..., :2] * f.inv_v).reshape(b, -1)
+    time = xp.astype(t, f.dtype) / f.horizon
+    tail = xp.stack([time, xp.log1p(min_rate_bps / scale_bps)], axis=-1)
+    return own, xp.concat([bs_n, tr, tv], axis=-1), tail
+
+
+def observation(
+    xp: Any,
+    f: ObservationFrame,
+    uav: Any,
+    bs: Any,
+    tpos: Any,
+    tvel: Any,
+    t: Any,
+    min_rate_bps: Any,
+    scale_bps: Any,
+) -> Any:
+    """``[B, U, obs_dim]``: own position, the shared part, the other UAVs in index order,
+    the tail (:meth:`marl_irs.sim.Simulator.obs_layout`)."""
+    own, shared, tail = shared_parts(xp, f, uav, bs, tpos, tvel, t, min_rate_bps, scale_bps)
+    b, u = uav.shape[0], uav.shape[1]
+    if u == 1:  # nothing to broadcast
+        return xp.concat([own, shared[:, None, :], tail[:, None, :]], axis=-1)
+    others = own[:, f.others].reshape(b, u, 3 * (u - 1))
+    shared, tail = (xp.broadcast_to(x[:, None, :], (b, u, x.shape[-1])) for x in (shared, tail))
+    return xp.concat([own, shared, others, tail], axis=-1)

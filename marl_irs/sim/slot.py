@@ -1,0 +1,204 @@
+"""One slot's physics for a batch: channel -> assignment -> rates (DESIGN.md §1, steps 3-5).
+
+The single code path from positions to train rates that the simulator, the controllers and the
+evaluation all call; :func:`reward_scale` normalises the rewards with it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import torch
+from torch import Tensor
+
+from marl_irs.assignment import fast_factored, solve, solve_fast_unchecked
+from marl_irs.channel import (
+    additive_weight_factors,
+    coherent_rate,
+    element_weights,
+    train_rates,
+)
+from marl_irs.config import EnvConfig
+from marl_irs.geometry import TrainState
+from marl_irs.scenario import Scenario, paper_scenario
+
+__all__ = [
+    "assign",
+    "channel_weights",
+    "elements_per_train",
+    "fast_one_uav_slot",
+    "paper_template",
+    "reward_scale",
+    "slot_rates",
+    "slot_rates_and_counts",
+]
+
+
+def channel_weights(cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor) -> Tensor:
+    """Assignment weights ``[..., U*N, M]`` of ``cfg``'s channel and rate model
+    (:func:`marl_irs.channel.element_weights`)."""
+    return element_weights(bs, uavs, trains, cfg.channel, cfg.rate_model)
+
+
+def assign(
+    weights: Tensor,
+    method: str,
+    *,
+    rel_gap: float = 0.0,
+    seed: int | None = None,
+    time_limit_s: float | None = None,
+    return_served: bool = False,
+) -> Tensor | tuple[Tensor, Tensor]:
+    """``train_of [..., N]`` (long) from :func:`marl_irs.assignment.solve` for weights
+    ``[..., N, M]`` (batch dimensions flattened into one batched call); with ``return_served``
+    also the served weight ``[..., M]`` of every train (``Assignment.served``)."""
+    n, m = weights.shape[-2:]
+    batch = weights.shape[:-2]
+    flat = weights if len(batch) <= 1 else weights.reshape(-1, n, m)
+    if method == "fast" and flat.is_floating_point():  # channel weights: finite and >= 0
+        a = solve_fast_unchecked(flat)
+    else:
+        if method == "exact":
+            kw = {"rel_gap": rel_gap, "time_limit_s": time_limit_s}
+        else:
+            kw = {"seed": seed} if method == "random" else {}
+        a = solve(flat, method, **kw)
+    train_of = a.train_of.reshape(*batch, n)
+    if return_served:
+        return train_of, a.served.reshape(*batch, m)
+    return train_of
+
+
+def slot_rates(
+    cfg: EnvConfig,
+    bs: Tensor,
+    uavs: Tensor,
+    trains: Tensor,
+    *,
+    method: str | None = None,
+    seed: int | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Train rates ``[..., M]`` (bit/s) and the assignment ``train_of [..., U*N]`` of one slot.
+
+    The rates are :func:`marl_irs.channel.rates_from_weights` of the assignment: the served
+    weight ``sum_n 1[train_of[n] = m] w[n, m]`` (which the solver returns) for the additive
+    model, :func:`~marl_irs.channel.coherent_rate` of it for the coherent one, and
+    :func:`~marl_irs.channel.train_rates` with quantised phases if ``cfg.phase_bits`` is set.
+
+    Args:
+        bs ``[..., 3]``, uavs ``[..., U, 3]``, trains ``[..., M, 3]`` (broadcastable batches).
+        method: assignment method (default ``cfg.assignment``).
+        seed: seed of the ``random`` assignment.
+    """
+    rates, train_of, _ = slot_rates_and_counts(cfg, bs, uavs, trains, method, seed)
+    return rates, train_of
+
+
+def slot_rates_and_counts(
+    cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor, method: str | None, seed: int | None
+) -> tuple[Tensor, Tensor, Tensor | None]:
+    """:func:`slot_rates`, with each UAV's elements per train ``[B, U, M]`` (long) where the
+    assignment hands them over (the one-UAV ``fast`` slot), else ``None``."""
+    method = method or cfg.assignment
+    if method == "fast" and cfg.rate_model == "additive" and cfg.phase_bits is None:
+        out = fast_one_uav_slot(cfg, bs, uavs, trains)
+        if out is not None:
+            return out
+    w = channel_weights(cfg, bs, uavs, trains)
+    train_of, served = assign(
+        w,
+        method,
+        rel_gap=cfg.assignment_rel_gap,
+        seed=seed,
+        time_limit_s=cfg.assignment_time_limit_s,
+        return_served=True,
+    )
+    if cfg.rate_model == "coherent" and cfg.phase_bits is not None:
+        rates = train_rates(bs, uavs, trains, train_of, cfg.channel, "coherent", cfg.phase_bits)
+    elif cfg.rate_model == "coherent":
+        rates = coherent_rate(served, cfg.channel)
+    else:
+        rates = served
+    return rates, train_of, None
+
+
+def fast_one_uav_slot(
+    cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor
+) -> tuple[Tensor, Tensor, Tensor] | None:
+    """:func:`slot_rates` of one UAV per environment with the ``fast`` assignment and the
+    additive model, from the weights' product form (the batched training default): the
+    channel's per-element factor is reduced where it is computed
+    (:func:`marl_irs.channel.additive_weight_factors`,
+    :func:`marl_irs.assignment.fast_factored`), so the ``[B, N, M]`` weights are never written
+    out and read back. The same rates and assignment as ``solve(channel_weights(...), "fast")``
+    to float rounding (tests/test_sim.py); instances that are not one class (a UAV very close
+    to a train) are solved on their weights. ``None`` where this does not apply (several UAVs,
+    broadcast batches, the far-field channel, small batches, gradients): :func:`slot_rates`
+    then takes the general path. Returns the rates ``[B, M]``, ``train_of [B, N]`` and the
+    elements per train ``[B, 1, M]``.
+    """
+    if uavs.dim() != 3 or uavs.shape[1] != 1 or bs.dim() != 2 or trains.dim() != 3:
+        return None
+    if not (bs.shape[0] == uavs.shape[0] == trains.shape[0]):
+        return None
+    f = additive_weight_factors(bs, uavs, trains, cfg.channel)
+    if f is None:
+        return None
+    train_of, served, counts, one_class = fast_factored(f)  # done with f.x before any channel call
+    counts = counts.long().unsqueeze(1)
+    if not bool(one_class.all()):
+        rows = torch.nonzero(~one_class).squeeze(1)
+        a = solve_fast_unchecked(channel_weights(cfg, bs[rows], uavs[rows], trains[rows]))
+        train_of[rows] = a.train_of
+        served[rows] = a.served
+        counts[rows] = elements_per_train(a.train_of, 1, counts.shape[-1])
+    return served, train_of, counts
+
+
+def elements_per_train(train_of: Tensor, n_uav: int, n_train: int) -> Tensor:
+    """``[B, U, M]`` long: how many of each UAV's elements ``train_of [B, U*N]`` gives each
+    train."""
+    to = train_of.reshape(train_of.shape[0], n_uav, -1)
+    out = torch.zeros(to.shape[0], n_uav, n_train, dtype=torch.long, device=to.device)
+    return out.scatter_add_(-1, to, torch.ones_like(to))
+
+
+@functools.lru_cache(maxsize=64)
+def paper_template(cfg: EnvConfig, dtype: torch.dtype, device: str) -> Scenario:
+    """The paper scenario of ``cfg`` (B = 1), computed once per process (its schedule search
+    takes ~0.1 s). Never mutated: callers expand or clone it."""
+    return paper_scenario(cfg, 1, dtype, device)
+
+
+@functools.lru_cache(maxsize=64)
+def reward_scale(cfg: EnvConfig) -> float:
+    """The rate (bit/s) that normalises R̄ in the rewards.
+
+    ``cfg.reward_scale_bps`` if set; else the mean R̄(k), k = 1..horizon, of the static SU UAV
+    (the default start of the paper layout) on this config's paper layout with the ``fast``
+    assignment, floored at ``1e-9 * bandwidth`` (so it is never 0). Computed once per config.
+    """
+    if cfg.reward_scale_bps is not None:
+        return float(cfg.reward_scale_bps)
+    c = dataclasses.replace(cfg, layout="paper", uav=dataclasses.replace(cfg.uav, start_m=None))
+    sc = paper_template(c, torch.float64, "cpu")
+    tr = sc.trains
+    ks = torch.arange(1, c.horizon + 1, dtype=torch.float64)
+    total = 0.0
+    for chunk in ks.split(2048):
+        n = chunk.shape[0]
+        s = tr.s_m + tr.v_mps * (chunk[:, None] * c.dt_s)  # [n, M]
+        t = TrainState(
+            tr.vertices.expand(n, -1, -1, -1),
+            tr.cum_len.expand(n, -1, -1),
+            tr.track_of.expand(n, -1),
+            s,
+            tr.v_mps.expand(n, -1),
+        )
+        pos, _ = t.positions()
+        bs, uav = sc.bs_m.expand(n, 3), sc.uav_start_m.expand(n, -1, -1)
+        rates, _ = slot_rates(c, bs, uav, pos, method="fast")
+        total += float(rates.amin(-1).sum())
+    mean = total / c.horizon
+    return max(mean, 1e-9 * c.channel.bandwidth_hz)
