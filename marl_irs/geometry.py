@@ -270,7 +270,7 @@ def move_uavs(
     """
     xp = namespace(uavs)
     step = v_max_mps * dt_s
-    a = xp.astype(action, uavs.dtype)
+    a = action if action.dtype == uavs.dtype else xp.astype(action, uavs.dtype)
     a = xp.where(xp.isnan(a), 0.0, a).clip(-1.0, 1.0) * step
     norm = xp.linalg.vector_norm(a, axis=-1, keepdims=True)
     a = a * (step / norm.clip(min=step))  # a factor <= 1

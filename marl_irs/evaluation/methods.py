@@ -329,10 +329,8 @@ def build_trajectories(
 # ----------------------------------------------------------------------------------------
 @dataclass
 class EvalResult:
-    """Per-slot ``R̄(k)`` of every method: ``min_rate[key]`` is ``[R, S, K]`` (bit/s).
-
-    ``objective[key]`` = ``Σ_k R̄(k)`` ``[R, S]``; ``rates_bps[key]`` ``[R, S, K, M]``.
-    """
+    """Per-slot ``R̄(k)`` of every method: ``min_rate_bps[key]`` ``[R, S, K]`` (bit/s),
+    ``objective(key)`` = ``Σ_k R̄(k)`` ``[R, S]``, ``rates_bps[key]`` ``[R, S, K, M]``."""
 
     cfg: EnvConfig
     scenarios: ScenarioSet

@@ -46,12 +46,12 @@ from marl_irs.geometry import (
 )
 from marl_irs.sim.episodes import EpisodeStarts
 from marl_irs.sim.rules import (
-    ObservationFrame,
     StepArrays,
     StepOutput,
     count_violations,
     hard_separation,
     observation,
+    observation_frame,
     reward_and_flags,
     shared_parts,
 )
@@ -138,7 +138,7 @@ class Simulator(EpisodeStarts):
         )
         #: the numpy kernels of one environment (``executor == "numpy"``), else ``None``
         self.single = SingleEnvKernels(cfg, dtype) if self.executor == "numpy" else None
-        self._frame = self._observation_frame()
+        self._frame = observation_frame(cfg, dtype, self.device)
         if self.single is not None:
             self._xp = namespace(np.empty(0))
             fr = self._frame
@@ -162,35 +162,17 @@ class Simulator(EpisodeStarts):
         self._paper_start: tuple | None = None
         self.reset()
 
-    def _observation_frame(self) -> ObservationFrame:
-        cfg = self.cfg
-        x0, x1, y0, y1 = cfg.area_m
-        half = max(0.5 * (x1 - x0), 0.5 * (y1 - y0))
-        lo, hi = cfg.uav.l_min_m, cfg.uav.l_max_m
-        kw = {"dtype": self.dtype, "device": self.device}
-        u = self.n_uav
-        others = [[j for j in range(u) if j != i] for i in range(u)]
-        return ObservationFrame(
-            centre=torch.tensor([0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (lo + hi)], **kw),
-            inv=torch.tensor([1.0 / half, 1.0 / half, 2.0 / (hi - lo)], **kw),
-            inv_v=1.0 / max(cfg.train.speed_mps, 1.0),
-            others=torch.tensor(others, dtype=torch.long, device=self.device),
-            horizon=self.horizon,
-            dtype=self.dtype,
-        )
-
     def _slot_rates(self, bs, uavs, tpos) -> tuple:
         """Rates ``[B, M]``, ``train_of [B, U*N]`` and the elements per train (or ``None``) of
-        one slot (:func:`marl_irs.sim.slot.slot_rates_and_counts`), in the step's namespace:
-        for one environment by the numpy kernels (:mod:`marl_irs.sim.single`)."""
+        one slot at reset (:func:`marl_irs.sim.slot.slot_rates_and_counts`; for one environment
+        by the numpy kernels of :mod:`marl_irs.sim.single`)."""
         seed = self._assign_seed()
         if self.single is None:
             return slot_rates_and_counts(self.cfg, bs, uavs, tpos, None, seed)
-        arrays = (x.numpy() if isinstance(x, Tensor) else x for x in (bs, uavs, tpos))
-        rates, train_of = self.single.slot_rates(*(x[0] for x in arrays), seed)
-        if isinstance(bs, Tensor):
-            return torch.from_numpy(rates[None]), torch.from_numpy(train_of[None]), None
-        return rates[None], train_of[None], None
+        rates, train_of = self.single.slot_rates(
+            bs[0].numpy(), uavs[0].numpy(), tpos[0].numpy(), seed
+        )
+        return torch.from_numpy(rates[None]), torch.from_numpy(train_of[None]), None
 
     def _assign_seed(self) -> int | None:
         if self.cfg.assignment != "random":
@@ -298,7 +280,11 @@ class Simulator(EpisodeStarts):
         else:
             n_viol = xp.zeros_like(t)
         # 3-5. channel, assignment, rates
-        rates, train_of, counts = self._slot_rates(bs, new, tpos)
+        if self.single is None:
+            rates, train_of, counts = self._slot_rates(bs, new, tpos)
+        else:  # the kernels take one environment: no batch dimension
+            rates, train_of = self.single.slot_rates(bs[0], new[0], tpos[0], self._assign_seed())
+            rates, train_of, counts = rates[None], train_of[None], None
         min_rate = xp.min(rates, axis=-1)
         # 6. reward and flags
         reward, terminated, penalty = reward_and_flags(xp, cfg, min_rate, prev, left, n_viol, scale)
@@ -324,7 +310,7 @@ class Simulator(EpisodeStarts):
             self._views = (bs, new, trains, seg, min_rate, scale, t, done)
             path, ar = (self.path.numpy(), 0) if self.record_paths else (None, None)
         if path is not None:
-            path[ar, t.clip(max=self.horizon)] = new
+            path[ar, xp.minimum(t, self.horizon)] = new
         return StepOutput(
             obs=obs,
             reward=reward,

@@ -49,6 +49,7 @@ __all__ = [
     "count_violations",
     "hard_separation",
     "observation",
+    "observation_frame",
     "reward_and_flags",
 ]
 
@@ -151,7 +152,7 @@ def reward_and_flags(
     fdt = min_rate_bps.dtype
     sep_penalty = cfg.n_uav > 1 and ucfg.separation == "penalty"
     if cfg.reward == "minrate":
-        penalty = ucfg.band_penalty * xp.astype(left_band.sum(-1), fdt)
+        penalty = ucfg.band_penalty * xp.sum(left_band, axis=-1, dtype=fdt)
         if sep_penalty:
             penalty = penalty + ucfg.separation_penalty * xp.astype(n_violations, fdt)
         reward = min_rate_bps / scale_bps - penalty
@@ -184,6 +185,24 @@ class ObservationFrame:
     dtype: Any
 
 
+def observation_frame(cfg: EnvConfig, dtype: torch.dtype, device: torch.device) -> ObservationFrame:
+    """The :class:`ObservationFrame` of ``cfg`` in torch (``dtype``, ``device``)."""
+    x0, x1, y0, y1 = cfg.area_m
+    half = max(0.5 * (x1 - x0), 0.5 * (y1 - y0))
+    lo, hi = cfg.uav.l_min_m, cfg.uav.l_max_m
+    kw = {"dtype": dtype, "device": device}
+    u = cfg.n_uav
+    others = [[j for j in range(u) if j != i] for i in range(u)]
+    return ObservationFrame(
+        centre=torch.tensor([0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (lo + hi)], **kw),
+        inv=torch.tensor([1.0 / half, 1.0 / half, 2.0 / (hi - lo)], **kw),
+        inv_v=1.0 / max(cfg.train.speed_mps, 1.0),
+        others=torch.tensor(others, dtype=torch.long, device=device),
+        horizon=cfg.horizon,
+        dtype=dtype,
+    )
+
+
 def shared_parts(
     xp: Any,
     f: ObservationFrame,
@@ -203,7 +222,8 @@ def shared_parts(
     tr = ((tpos[..., :2] - f.centre[:2]) * f.inv[:2]).reshape(b, -1)
     tv = (tvel[..., :2] * f.inv_v).reshape(b, -1)
     time = xp.astype(t, f.dtype) / f.horizon
-    tail = xp.stack([time, xp.log1p(min_rate_bps / scale_bps)], axis=-1)
+    rate = xp.log1p(min_rate_bps / scale_bps)
+    tail = xp.concat([time[:, None], rate[:, None]], axis=-1)
     return own, xp.concat([bs_n, tr, tv], axis=-1), tail
 
 

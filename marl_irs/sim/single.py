@@ -39,6 +39,7 @@ from marl_irs.sim.slot import slot_rates
 __all__ = ["NUMPY_DTYPES", "SingleEnvKernels", "fill_class", "single_env_unsupported"]
 
 _TINY64 = float(np.finfo(np.float64).tiny)
+_SHRINK: dict = {}  # fill_class's 1 - 16 eps per dtype
 #: the simulator dtypes the single-environment path runs, and their numpy types
 NUMPY_DTYPES = {torch.float32: np.float32, torch.float64: np.float64}
 
@@ -63,7 +64,9 @@ def fill_class(h: np.ndarray, cnt: int) -> np.ndarray:
     hs = h.tolist()
     m = len(hs)
     lev = max(cnt - m, 0) / sum(1.0 / x for x in hs)
-    shrink = 1.0 - 16.0 * float(np.finfo(h.dtype).eps)
+    shrink = _SHRINK.get(h.dtype)
+    if shrink is None:
+        shrink = _SHRINK[h.dtype] = 1.0 - 16.0 * float(np.finfo(h.dtype).eps)
     k = []
     for x in hs:
         q = lev / x
@@ -90,6 +93,7 @@ class SingleEnvKernels:
         p = cfg.channel
         self.cfg, self.p = cfg, p
         self.dt = NUMPY_DTYPES[dtype]
+        self.tiny = np.finfo(self.dt).tiny
         # element offsets [N, 2] (geometry's, DESIGN.md §2) and their squared norms
         self.off_xy = element_offsets(p, torch.float64).numpy()[:, :2]
         self.off_sq = (self.off_xy**2).sum(-1)
@@ -130,7 +134,7 @@ class SingleEnvKernels:
         v = c[:, None, :] - pts  # [U, 1 + M, 3] from each point to each centre
         lz = self._log_dz(v[..., 2])  # q log dz (pattern of both hops), [U, 1 + M]
         head = (self.log_c + lz[:, :1]) + lz[:, 1:]  # [U, M]
-        s2 = (v * v).sum(-1)  # [U, 1 + M] squared centre distances
+        s2 = np.add.reduce(v * v, axis=-1)  # [U, 1 + M] squared centre distances
         if p.far_field:
             e = np.log(np.maximum(s2, self.eps2)) * self.coef  # (q + delta)/2 log d^2 per hop
             log_g = head - e[:, :1] - e[:, 1:]  # [U, M]
@@ -141,7 +145,9 @@ class SingleEnvKernels:
         log_g = np.minimum(np.maximum(log_g, LOG_FLOOR), LOG_CEIL)
         if self.cfg.rate_model == "coherent":
             w = np.exp(0.5 * log_g)
-        elif log_g.max() <= self.log_g_linear:  # log(1 + g) = g (1 - g/2 + ...) = g
+        elif (
+            np.maximum.reduce(log_g, axis=None) <= self.log_g_linear
+        ):  # log(1 + g) = g (1 - g/2 + ...) = g
             w = np.exp(log_g) * self.to_rate
         else:
             w = np.logaddexp(0.0, log_g) * self.to_rate
@@ -162,13 +168,14 @@ class SingleEnvKernels:
         :func:`marl_irs.assignment.classes.fast_counts` gives it; ``None`` for several
         classes (the torch slot solves those)."""
         m, n = wt.shape
-        tiny = np.finfo(wt.dtype).tiny
+        tiny = self.tiny
         if n > 1 and wt.strides[1] == 0:  # identical elements (far field)
             k = fill_class(np.maximum(wt[:, 0], tiny), n)
             return np.repeat(self.ar_m, k), (k * wt[:, 0]).astype(wt.dtype)
-        if not bool((wt.max(1) <= wt.min(1) * (1.0 + FAST_CLASS_RTOL)).all()):
+        hi, lo = np.maximum.reduce(wt, axis=1), np.minimum.reduce(wt, axis=1)
+        if not bool(np.logical_and.reduce(hi <= lo * (1.0 + FAST_CLASS_RTOL))):
             return None
-        k = fill_class(np.maximum(wt.sum(1) / wt.dtype.type(n), tiny), n)
+        k = fill_class(np.maximum(np.add.reduce(wt, axis=1) / wt.dtype.type(n), tiny), n)
         train_of = np.repeat(self.ar_m, k)
         served = np.bincount(train_of, weights=wt[train_of, self.ar_n], minlength=m)
         return train_of, served.astype(wt.dtype)
