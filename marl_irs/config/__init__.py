@@ -31,7 +31,14 @@ from marl_irs.config.env import (
     paper_config,
 )
 from marl_irs.config.from_dict import build_config, env_config_from_dict
-from marl_irs.config.validate import ConfigError, check_choice, check_number, check_vector
+from marl_irs.config.validate import (
+    ConfigError,
+    check_bool,
+    check_choice,
+    check_number,
+    check_vector,
+    plain_number,
+)
 
 __all__ = [
     "ASSIGNMENT_METHODS",
@@ -47,6 +54,7 @@ __all__ = [
     "RailwayConfig",
     "TrackConfig",
     "UAVConfig",
+    "check_bool",
     "check_choice",
     "check_number",
     "check_vector",
@@ -55,5 +63,6 @@ __all__ = [
     "build_config",
     "env_config_from_dict",
     "paper_config",
+    "plain_number",
     "pattern_gain",
 ]
