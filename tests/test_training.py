@@ -14,7 +14,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from marl_irs.config.validate import ConfigError
-from marl_irs.training.checkpoint import CheckpointMismatch
+from marl_irs.training.checkpoint import CheckpointMismatch, load_checkpoint
 from marl_irs.training.config import train_config_from_dict
 from marl_irs.training.launch import train_composed
 
@@ -49,8 +49,8 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
 
 
 def final_state(run_dir: Path) -> dict:
-    last = (run_dir / "checkpoints" / "last").read_text().strip()
-    return torch.load(run_dir / "checkpoints" / last / "state.pt", weights_only=True)
+    """The newest checkpoint's state (verified against its manifest, no pickle)."""
+    return load_checkpoint(run_dir)[0]
 
 
 def assert_same_params(a: dict, b: dict) -> None:
@@ -76,7 +76,8 @@ def test_batched_run_writes_summary_and_checkpoints(batched_run: Path) -> None:
         v = ev[f"eval/{method}/sum_min_rate_bps"]
         assert v == v and v >= 0.0  # finite, non-negative
     assert (batched_run / "config.yaml").is_file() and (batched_run / "policy.pt").is_file()
-    assert (batched_run / "checkpoints" / "final" / "state.pt").is_file()
+    assert (batched_run / "checkpoints" / "final" / "manifest.json").is_file()
+    assert (batched_run / "checkpoints" / "final" / "state.safetensors").is_file()
     assert list((batched_run / "figures").glob("eval_*.png"))
 
 
@@ -102,7 +103,7 @@ def test_killed_and_resumed_equals_uninterrupted(batched_run: Path, tmp_path: Pa
     state = final_state(part)
     assert state["counters"]["batches"] == 2
     resumed = tmp_path / "resumed"
-    run_train(resumed, "logger=none", "seed=3", f"resume={part}")
+    run_train(resumed, "logger=none", "seed=3", f"resume={part}", "resume_to_new_dir=true")
     full, res = final_state(batched_run), final_state(resumed)
     assert full["counters"]["frames"] == res["counters"]["frames"]
     assert full["counters"]["updates"] == res["counters"]["updates"]
@@ -182,6 +183,25 @@ def test_load_policy_gives_actions_in_range(batched_run: Path) -> None:
     assert torch.isfinite(a).all() and a.abs().max() <= 1.0
 
 
+def test_load_policy_reads_runs_saved_with_the_old_config_shape(
+    batched_run: Path, tmp_path: Path
+) -> None:
+    """Runs written before ``env.backend`` / ``env.num_envs`` moved under ``env`` (top-level
+    keys in config.json) still load, to the same config."""
+    import json
+    import shutil
+
+    from marl_irs.training import load_policy
+
+    old = tmp_path / "old_run"
+    shutil.copytree(batched_run, old)
+    data = json.loads((old / "config.json").read_text())
+    for key in ("backend", "num_envs"):
+        data[key] = data["env"].pop(key)
+    (old / "config.json").write_text(json.dumps(data))
+    assert load_policy(old)[1] == load_policy(batched_run)[1]
+
+
 @pytest.mark.parametrize(
     "override, field",
     [
@@ -195,12 +215,72 @@ def test_load_policy_gives_actions_in_range(batched_run: Path) -> None:
         ({"buffer": {"capacity": 0}}, "buffer.capacity"),
         ({"optim": {"typo": 1}}, "optim"),
         ({"env": {"uav": {"l_min_m": 400.0}}}, "env.uav.l_min_m"),
+        # issue 16, finding 8: integers are integers, yes/no fields booleans, ranges agree
+        ({"env": {"num_envs": 4.0}}, "env.num_envs"),
+        ({"env": {"num_envs": 2.7}}, "env.num_envs"),
+        ({"env": {"num_envs": "4"}}, "env.num_envs"),
+        ({"env": {"num_envs": True}}, "env.num_envs"),
+        ({"network": {"hidden": 32.0}}, "network.hidden"),
+        ({"network": {"share_params": "yes"}}, "network.share_params"),
+        ({"seed": 0.0}, "seed"),
+        ({"seed": True}, "seed"),
+        ({"optim": {"batch_size": 2.0}}, "optim.batch_size"),
+        ({"collector": {"total_frames": "128"}}, "collector.total_frames"),
+        ({"buffer": {"in_checkpoint": "no"}}, "buffer.in_checkpoint"),
+        ({"buffer": {"in_checkpoint": 1}}, "buffer.in_checkpoint"),
+        ({"logger": {"progress": "false"}}, "logger.progress"),
+        ({"eval": {"oracle": "true"}}, "eval.oracle"),
+        ({"eval": {"figure": 0}}, "eval.figure"),
+        ({"eval": {"rel_gap": 1.0}}, "eval.rel_gap"),
+        ({"eval": {"rel_gap": "0.01"}}, "eval.rel_gap"),
+        ({"checkpoint": {"keep_last": 0}}, "checkpoint.keep_last"),
+        ({"checkpoint": {"every_batches": 1.5}}, "checkpoint.every_batches"),
+        ({"resume": 123}, "resume"),
+        ({"resume": True}, "resume"),
+        ({"overwrite": "yes"}, "overwrite"),
+        ({"resume_to_new_dir": 1}, "resume_to_new_dir"),
+        ({"stop_after_batches": 2.0}, "stop_after_batches"),
+        ({"network": 5}, "network"),
     ],
 )
 def test_train_config_rejects_bad_values(override: dict, field: str) -> None:
     with pytest.raises(ConfigError) as e:
         train_config_from_dict(override)
     assert field in str(e.value)
+
+
+def test_train_config_takes_numpy_numbers_as_plain_values() -> None:
+    import numpy as np
+
+    from marl_irs.assignment import solve
+
+    cfg = train_config_from_dict(
+        {
+            "env": {"num_envs": np.int64(4)},
+            "seed": np.int32(2),
+            "network": {"hidden": np.int64(32)},
+            "eval": {"rel_gap": np.float32(0.01), "oracle": np.bool_(False)},
+        }
+    )
+    assert cfg.env_runtime.num_envs == 4 and type(cfg.env_runtime.num_envs) is int
+    assert type(cfg.seed) is int and type(cfg.network.hidden) is int
+    assert type(cfg.eval.rel_gap) is float and cfg.eval.oracle is False
+    assert json.loads(json.dumps(cfg.to_dict()))["network"]["hidden"] == 32
+    assert train_config_from_dict(cfg.to_dict()) == cfg
+    # the largest rel_gap the config takes is one the solver takes
+    big = train_config_from_dict({"eval": {"rel_gap": 0.999}}).eval.rel_gap
+    solve(np.ones((4, 2)), method="exact", rel_gap=big)
+
+
+@pytest.mark.parametrize(
+    "override", ["env.num_envs=2.7", "network.hidden=32.0", "resume=123", "logger.progress=maybe"]
+)
+def test_bad_override_fails_before_anything_is_built(tmp_path: Path, override: str) -> None:
+    """One ConfigError naming the field, and no run directory (nothing was started)."""
+    with pytest.raises(ConfigError) as e:
+        run_train(tmp_path / "run", "logger=none", override)
+    assert override.split("=")[0] in str(e.value)
+    assert not (tmp_path / "run").exists()
 
 
 def test_fingerprint_ignores_budgets_but_not_shapes() -> None:

@@ -11,6 +11,7 @@ from torchrl.modules import ProbabilisticActor
 from marl_irs.sim import Simulator
 from marl_irs.training.config import TrainConfig, train_config_from_dict
 from marl_irs.training.modules import make_actor
+from marl_irs.training.safe_io import check_finite
 
 
 def run_config(run_dir: str | Path) -> TrainConfig:
@@ -18,11 +19,17 @@ def run_config(run_dir: str | Path) -> TrainConfig:
     path = Path(run_dir) / "config.json"
     if not path.is_file():
         raise FileNotFoundError(f"{run_dir}: not a train/sac.py run directory (no config.json)")
-    return train_config_from_dict(json.loads(path.read_text()))
+    data = json.loads(path.read_text())
+    # runs saved before the config took the YAML's shape kept these two at the top level
+    legacy = {k: data.pop(k) for k in ("backend", "num_envs") if k in data}
+    if legacy:
+        data["env"] = {**data.get("env", {}), **legacy}
+    return train_config_from_dict(data)
 
 
 def load_policy(run_dir: str | Path) -> tuple[ProbabilisticActor, TrainConfig]:
-    """The trained actor of a run (``policy.pt``, loaded with ``weights_only=True``) and its config.
+    """The trained actor of a run (``policy.pt``, loaded with ``weights_only=True``: tensors
+    only) and its config; NaN/inf weights raise :class:`~marl_irs.training.safe_io.NonFiniteError`.
 
     Wrap it in :class:`marl_irs.training.evaluation.PolicyController` for deterministic actions on a
     :class:`marl_irs.sim.Simulator`, or call the actor on a TensorDict holding
@@ -35,6 +42,7 @@ def load_policy(run_dir: str | Path) -> tuple[ProbabilisticActor, TrainConfig]:
     if not weights.is_file():
         raise FileNotFoundError(f"{run_dir}: no policy.pt (the run has not saved a checkpoint yet)")
     sd = torch.load(weights, map_location="cpu", weights_only=True)
+    check_finite(sd, f"{weights}")  # NonFiniteError: a NaN policy is no result
     try:
         actor.load_state_dict(sd)
     except RuntimeError as e:
