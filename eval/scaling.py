@@ -32,7 +32,8 @@ log = logging.getLogger("eval.scaling")
 
 @hydra.main(config_path="../configs/eval", config_name="scaling", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
-    from marl_irs.evaluation.scaling import aggregate, run_point
+    from marl_irs.evaluation.scaling import run_point
+    from marl_irs.evaluation.scaling_report import aggregate
 
     opts = OmegaConf.to_container(cfg, resolve=True)
     hc = HydraConfig.get()

@@ -40,7 +40,7 @@ hydra:
       point.side: 10
   callbacks:
     aggregate:
-      _target_: marl_irs.evaluation.scaling.AggregateCallback
+      _target_: marl_irs.evaluation.scaling_report.AggregateCallback
   run:
     dir: outputs/scaling/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

@@ -75,8 +75,8 @@ def fill_class(h: np.ndarray, cnt: int) -> np.ndarray:
     for _ in range(m):
         if total >= cnt:
             break
-        j = min(range(m), key=lambda i: k[i] * hs[i])
-        k[j] += 1
+        served = [c * x for c, x in zip(k, hs)]
+        k[served.index(min(served))] += 1  # the first worst train
         total += 1
     if total < cnt:  # float rounding or trains without weight: the rest to the worst train
         k[min(range(m), key=lambda i: k[i] * hs[i])] += cnt - total
@@ -130,7 +130,7 @@ class SingleEnvKernels:
         """
         p = self.p
         c = uav.astype(np.float64)  # [U, 3] UAV centres
-        pts = np.concatenate([bs[None], tpos]).astype(np.float64)  # [1 + M, 3]: BS, trains
+        pts = np.concatenate([bs[None], tpos], dtype=np.float64)  # [1 + M, 3]: BS, trains
         v = c[:, None, :] - pts  # [U, 1 + M, 3] from each point to each centre
         lz = self._log_dz(v[..., 2])  # q log dz (pattern of both hops), [U, 1 + M]
         head = (self.log_c + lz[:, :1]) + lz[:, 1:]  # [U, M]
