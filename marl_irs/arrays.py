@@ -33,14 +33,13 @@ def _min(x: np.ndarray, /, *, axis: int | None = None, keepdims: bool = False):
 
 
 class _Numpy:
-    """:mod:`numpy` as an array-API namespace for small arrays (see the module docstring)."""
+    """:mod:`numpy` as an array-API namespace for small arrays (see the module docstring). Its
+    names are copied into the instance, so that a lookup costs no ``__getattr__`` call."""
 
-    linalg = SimpleNamespace(vector_norm=_vector_norm)
-    min = staticmethod(_min)
-    sum = staticmethod(_sum)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(np, name)
+    def __init__(self) -> None:
+        names = {k: getattr(np, k) for k in dir(np) if not k.startswith("_")}
+        names.update(linalg=SimpleNamespace(vector_norm=_vector_norm), min=_min, sum=_sum)
+        self.__dict__.update(names)
 
 
 _NUMPY = _Numpy()
