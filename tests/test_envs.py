@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from marl_irs.config import ConfigError
 from marl_irs.envs import IRSUAVBatchedEnv, IRSUAVParallelEnv
 
 pytest.importorskip("pettingzoo")
@@ -226,3 +227,128 @@ def test_partial_resets_batched():
     assert ro["next", "truncated"].sum() == 4 * 2
     assert env2.sim.t.tolist() == [2, 2, 2, 2]
     assert env2.sim.episode.tolist() == [3, 3, 3, 3]  # construction, rollout start, 2 auto-resets
+
+
+# ----------------------------------------------------------------------------------------
+# strict input (issue 16, finding 9): actions, seeds, the end of an episode, the horizon
+# ----------------------------------------------------------------------------------------
+def _pz(**kw) -> IRSUAVParallelEnv:
+    env = IRSUAVParallelEnv(n_uav=2, n_train=3, channel=SMALL, horizon=4, **kw)
+    env.reset(seed=0)
+    return env
+
+
+@pytest.mark.parametrize(
+    "actions,error,pattern",
+    [
+        ({"uav_0": np.zeros(3)}, ValueError, r"no action for agent\(s\) \['uav_1'\]"),
+        ({}, ValueError, r"no action for agent\(s\) \['uav_0', 'uav_1'\]"),
+        (
+            {"uav_0": np.zeros(3), "uav_1": np.zeros(3), "uav_9": np.zeros(3)},
+            ValueError,
+            r"unknown agent\(s\) 'uav_9'",
+        ),
+        ({"uav_0": np.zeros(3), 7: np.zeros(3)}, ValueError, r"no action .*'uav_1'.*unknown .*7"),
+        (np.zeros((2, 3)), TypeError, r"actions must be a dict \{agent: action\}.*got ndarray"),
+        ([np.zeros(3)] * 2, TypeError, r"actions must be a dict.*got list"),
+        ({"uav_0": np.zeros(3), "uav_1": np.zeros(2)}, ValueError, r"actions\['uav_1'\] = "),
+        ({"uav_0": np.zeros((1, 3)), "uav_1": np.zeros((1, 3))}, ValueError, r"'uav_0'.*\(3,\)"),
+        ({"uav_0": np.zeros(3), "uav_1": np.zeros(4)}, ValueError, r"actions\['uav_1'\]"),
+        ({"uav_0": ["a", "b", "c"], "uav_1": np.zeros(3)}, ValueError, r"actions\['uav_0'\]"),
+        ({"uav_0": np.zeros(3, complex), "uav_1": np.zeros(3)}, ValueError, r"'uav_0'.*real"),
+        ({"uav_0": None, "uav_1": np.zeros(3)}, ValueError, r"actions\['uav_0'\] = None"),
+        ({"uav_0": 0.5, "uav_1": np.zeros(3)}, ValueError, r"actions\['uav_0'\] = 0\.5"),
+    ],
+)
+def test_bad_actions_give_one_clear_error(actions, error, pattern):
+    env = _pz()
+    before = env.sim.uav.clone(), env.sim.t.clone()
+    with pytest.raises(error, match=pattern):
+        env.step(actions)
+    torch.testing.assert_close(env.sim.uav, before[0], rtol=0, atol=0)  # nothing moved
+    assert env.sim.t.tolist() == before[1].tolist()
+
+
+def test_single_agent_actions_are_checked_too():
+    env = IRSUAVParallelEnv(channel=SMALL, horizon=3)
+    env.reset(seed=0)
+    for bad in (np.zeros(2), np.zeros((3, 1)), np.array(["1", "0", "0"]), np.zeros(3, complex)):
+        with pytest.raises(ValueError, match=r"actions\['uav_0'\]"):
+            env.step({"uav_0": bad})
+    with pytest.raises(ValueError, match=r"no action for agent\(s\) \['uav_0'\]"):
+        env.step({})
+    # valid kinds: float32/float64/int arrays, lists and CPU tensors of shape (3,)
+    for ok in (np.zeros(3, np.float32), [0.1, 0.0, -0.1]):
+        env.step({"uav_0": ok})
+    env.step({"uav_0": torch.zeros(3)})
+    assert env.agents == []
+
+
+def test_stepping_after_the_end_raises_until_reset():
+    env = _pz()
+    acts = {a: np.zeros(3, np.float32) for a in env.possible_agents}
+    for _ in range(4):
+        env.step(acts)
+    assert env.agents == []
+    with pytest.raises(RuntimeError, match=r"after the end of the episode.*call reset\(\)"):
+        env.step(acts)
+    env.reset()
+    env.step(acts)
+
+
+@pytest.mark.parametrize("seed", [1.5, True, False, -1, "3", 2**64, np.float64(2.0)], ids=repr)
+def test_bad_seeds_are_refused(seed):
+    env = _pz()
+    with pytest.raises(ConfigError, match=r"^seed = .* must be an integer >= 0|^seed = .* range"):
+        env.reset(seed=seed)
+    with pytest.raises(ConfigError, match=r"^seed = "):
+        IRSUAVParallelEnv(channel=SMALL, seed=seed)
+    bt = IRSUAVBatchedEnv(2, channel=SMALL, horizon=3)
+    with pytest.raises(ConfigError, match=r"^seed = "):
+        bt.set_seed(seed)
+
+
+def test_numpy_integer_seeds_equal_python_ones():
+    kw = {"n_uav": 2, "n_train": 3, "layout": "random", "channel": SMALL, "horizon": 4}
+    a, b = IRSUAVParallelEnv(**kw), IRSUAVParallelEnv(**kw)
+    oa, _ = a.reset(seed=np.int64(5))
+    ob, _ = b.reset(seed=5)
+    for k in oa:
+        np.testing.assert_array_equal(oa[k], ob[k])
+    with pytest.raises(TypeError, match=r"options must be a dict or None, got str"):
+        a.reset(options="scenario")
+
+
+# ----------------------------------------------------------------------------------------
+# finding 9: the batched TorchRL environment and the simulator
+# ----------------------------------------------------------------------------------------
+def test_batched_env_does_not_run_past_its_horizon():
+    env = IRSUAVBatchedEnv(3, channel=SMALL, horizon=4, seed=0)
+    td = env.reset()
+    for k in range(4):
+        td["uav", "action"] = torch.zeros(3, 1, 3)
+        td = env.step(td)
+        assert bool(td["next", "truncated"].all()) == (k == 3)
+        td = step_mdp(td)
+    assert env.sim.t.tolist() == [4, 4, 4]
+    with pytest.raises(RuntimeError, match=r"3 environment\(s\) \[0, 1, 2\] that reached the "):
+        env.step(td)
+    assert env.sim.t.tolist() == [4, 4, 4]  # nothing ran
+    # a partial reset of some: the others still refuse
+    td.set("_reset", torch.tensor([[True], [False], [True]]))
+    td = env.reset(td)
+    td["uav", "action"] = torch.zeros(3, 1, 3)
+    with pytest.raises(RuntimeError, match=r"1 environment\(s\) \[1\]"):
+        env.step(td)
+
+
+def test_step_and_maybe_reset_runs_across_horizons():
+    env = IRSUAVBatchedEnv(2, channel=SMALL, horizon=3, seed=0, layout="random")
+    td = env.reset()
+    ts = []
+    for _ in range(10):
+        td["uav", "action"] = torch.zeros(2, 1, 3)
+        out, td = env.step_and_maybe_reset(td)
+        ts.append(env.sim.t.tolist())
+    assert ts == [[k % 3 + 1] * 2 if k % 3 < 2 else [0, 0] for k in range(10)]
+    assert env.sim.episode.tolist() == [4, 4]  # construction, reset(), three auto-resets

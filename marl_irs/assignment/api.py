@@ -16,10 +16,36 @@ from marl_irs.assignment.exact import solve_exact
 from marl_irs.assignment.fast import solve_fast
 from marl_irs.assignment.fixed import solve_fixed
 from marl_irs.channel import served_weight
+from marl_irs.config import REL_GAP_RANGE, ConfigError, check_number
 
 #: time limit of ``method="exact"`` when ``time_limit_s`` is None (seconds, per instance).
 DEFAULT_TIME_LIMIT_S = 10.0
 METHODS: tuple[str, ...] = ("exact", "fast", "equal", "random")
+#: headroom below the float maximum for the sum of one instance's weights: every bound and
+#: objective is a sum of at most all of them, times ``1 + BOUND_SLACK``, so none can overflow
+WEIGHT_SUM_HEADROOM = 2.0**-10
+
+
+def _max_weight_sum(dtype: Any) -> float:
+    """The largest accepted sum of one instance's weights for floating ``dtype``."""
+    fmax = torch.finfo(dtype).max if isinstance(dtype, torch.dtype) else np.finfo(dtype).max
+    return float(fmax) * WEIGHT_SUM_HEADROOM
+
+
+def _check_weight_sums(total: float, per_instance: Any, dtype: Any, count: int) -> None:
+    """Refuse weights whose sums would overflow: ``total`` is the sum over the whole input (one
+    cheap pass); only when it is too large are the ``per_instance`` sums (a callable) read."""
+    limit = _max_weight_sum(dtype)
+    if total <= limit:
+        return
+    worst = float(per_instance())
+    if not worst <= limit:
+        got = "overflow" if math.isinf(worst) else f"sum to {worst:g}"
+        raise ValueError(
+            f"weights are too large: an instance's {count} weights {got}, "
+            f"above {limit:g} (the {dtype} maximum / 1024), so its objective and bound would "
+            "overflow; rescale the weights (the assignment does not change with the scale)"
+        )
 
 
 def _check_weights(weights: Any, batched_ok: bool) -> tuple[Any, bool, bool]:
@@ -35,11 +61,21 @@ def _check_weights(weights: Any, batched_ok: bool) -> tuple[Any, bool, bool]:
             # one cheap pass each: a sum of non-negative finite values is finite unless it
             # overflows; only then (or on failure) run the elementwise checks. Elements that
             # share memory (stride 0: far-field weights) are checked once.
-            probe = w[..., :1, :] if w.dim() >= 2 and w.stride(-2) == 0 else w
+            shared = w.dim() >= 2 and w.stride(-2) == 0
+            probe = w[..., :1, :] if shared else w
             lo = probe.amin()
-            if not (bool(lo >= 0) and bool(torch.isfinite(probe.sum()))):
+            total = probe.sum()
+            if not (bool(lo >= 0) and bool(torch.isfinite(total))):
                 finite = bool(torch.isfinite(probe).all())
                 nonneg = bool((probe[~torch.isnan(probe)] >= 0).all())
+            if finite and nonneg and w.dim() in (2, 3):
+                rows = w.shape[-2] if shared else 1
+
+                def per_instance() -> float:
+                    s = probe.double().sum((-2, -1)) * rows
+                    return float(s.max())
+
+                _check_weight_sums(float(total) * rows, per_instance, w.dtype, w.shape[-2:].numel())
     else:
         try:
             w = np.asarray(weights, dtype=np.float64)
@@ -50,6 +86,14 @@ def _check_weights(weights: Any, batched_ok: bool) -> tuple[Any, bool, bool]:
         shape = w.shape
         finite = bool(np.isfinite(w).all())
         nonneg = bool((w[~np.isnan(w)] >= 0).all())
+        if finite and nonneg and w.size and w.ndim in (2, 3):
+            with np.errstate(over="ignore"):
+                _check_weight_sums(
+                    float(w.sum()),
+                    lambda: w.sum(axis=(-2, -1)).max(),
+                    w.dtype,
+                    shape[-2] * shape[-1],
+                )
     if len(shape) not in (2, 3) or (len(shape) == 3 and not batched_ok):
         want = "[N, M] or [B, N, M]" if batched_ok else "[N, M]"
         raise ValueError(f"weights must have shape {want}, got {shape}")
@@ -115,25 +159,21 @@ def solve(
 
     Raises:
         ValueError: bad shape, ``M > N``, NaN/inf or negative weights, unknown method,
-            negative ``rel_gap`` or non-positive ``time_limit_s``.
+            ``rel_gap`` outside ``[0, 1)`` (the range ``EnvConfig.assignment_rel_gap``
+            accepts), non-positive ``time_limit_s``, a negative or non-integer ``seed``, or
+            weights so large that an instance's sum exceeds the float maximum / 1024 (its
+            objective and bound would overflow to inf).
     """
     if method not in METHODS:
         raise ValueError(f"method = {method!r} is not allowed: choose one of {list(METHODS)}")
-    if (
-        isinstance(rel_gap, bool)
-        or not isinstance(rel_gap, (int, float))
-        or not (0.0 <= rel_gap < 1.0)
-    ):
-        raise ValueError(f"rel_gap = {rel_gap!r} must be a number in [0, 1)")
-    if time_limit_s is not None and (
-        isinstance(time_limit_s, bool)
-        or not isinstance(time_limit_s, (int, float))
-        or not (time_limit_s > 0)
-        or not math.isfinite(time_limit_s)
-    ):
-        raise ValueError(
-            f"time_limit_s = {time_limit_s!r} must be a positive finite number or None"
-        )
+    try:
+        rel_gap = check_number("rel_gap", rel_gap, **REL_GAP_RANGE)
+        if time_limit_s is not None:
+            time_limit_s = check_number("time_limit_s", time_limit_s, lo=0.0, lo_open=True)
+        if seed is not None:
+            seed = check_number("seed", seed, lo=0, integer=True)
+    except ConfigError as e:  # the solver's own errors are ValueErrors, as documented
+        raise ValueError(str(e)) from None
     w, is_torch, batched = _check_weights(weights, batched_ok=True)
     t0 = time.perf_counter()
     if method == "fast":

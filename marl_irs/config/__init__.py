@@ -21,6 +21,7 @@ from marl_irs.config.channel_params import (
 from marl_irs.config.env import (
     ASSIGNMENT_METHODS,
     LAYOUTS,
+    REL_GAP_RANGE,
     REWARDS,
     SEPARATION_MODES,
     TRACK_KINDS,
@@ -45,6 +46,7 @@ __all__ = [
     "LAYOUTS",
     "PATHLOSS_MODELS",
     "RATE_MODELS",
+    "REL_GAP_RANGE",
     "REWARDS",
     "SEPARATION_MODES",
     "TRACK_KINDS",

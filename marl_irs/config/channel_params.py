@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from marl_irs.config.validate import ConfigError, check_choice, check_number
+from marl_irs.config.validate import check_bool, check_choice, check_number, store
 
 __all__ = [
     "PATHLOSS_MODELS",
@@ -24,6 +24,28 @@ __all__ = [
 RATE_MODELS: tuple[str, ...] = ("additive", "coherent")
 #: path-loss models: eq. 4 on both hops (``paper``) or Tang et al.'s free-space cell (``tang``)
 PATHLOSS_MODELS: tuple[str, ...] = ("paper", "tang")
+
+
+#: the numeric fields of :class:`ChannelParams` and their allowed ranges (checked in order)
+_LIMITS: dict[str, dict] = {
+    "nx": {"lo": 1, "hi": 1024, "integer": True},
+    "ny": {"lo": 1, "hi": 1024, "integer": True},
+    "dx_m": {"lo": 0.0, "hi": 10.0, "lo_open": True},
+    "dy_m": {"lo": 0.0, "hi": 10.0, "lo_open": True},
+    "tx_power_dbm": {"lo": -100.0, "hi": 100.0},
+    "noise_power_dbm": {"lo": -250.0, "hi": 50.0},
+    "bandwidth_hz": {"lo": 0.0, "hi": 1e12, "lo_open": True},
+    "rho0_db": {"lo": -200.0, "hi": 0.0},
+    "d0_m": {"lo": 0.0, "hi": 1e3, "lo_open": True},
+    "delta_bu": {"lo": 1.0, "hi": 6.0},
+    "delta_ut": {"lo": 1.0, "hi": 6.0},
+    "alpha": {"lo": 0.0, "hi": 1.0, "lo_open": True},
+    "pattern_exponent": {"lo": 0.0, "hi": 20.0},
+    "wavelength_m": {"lo": 0.0, "hi": 10.0, "lo_open": True},
+    "gain_tx_dbi": {"lo": -50.0, "hi": 80.0},
+    "gain_rx_dbi": {"lo": -50.0, "hi": 80.0},
+    "min_dist_m": {"lo": 0.0, "hi": 1.0, "lo_open": True},
+}
 
 
 def db_to_linear(db: float) -> float:
@@ -86,26 +108,10 @@ class ChannelParams:
     def validate(self, prefix: str = "channel") -> None:
         """Raise :class:`ConfigError` naming the first field outside its allowed range."""
         p = prefix + "."
-        check_number(p + "nx", self.nx, lo=1, hi=1024, integer=True)
-        check_number(p + "ny", self.ny, lo=1, hi=1024, integer=True)
-        check_number(p + "dx_m", self.dx_m, lo=0.0, hi=10.0, lo_open=True)
-        check_number(p + "dy_m", self.dy_m, lo=0.0, hi=10.0, lo_open=True)
-        check_number(p + "tx_power_dbm", self.tx_power_dbm, lo=-100.0, hi=100.0)
-        check_number(p + "noise_power_dbm", self.noise_power_dbm, lo=-250.0, hi=50.0)
-        check_number(p + "bandwidth_hz", self.bandwidth_hz, lo=0.0, hi=1e12, lo_open=True)
-        check_number(p + "rho0_db", self.rho0_db, lo=-200.0, hi=0.0)
-        check_number(p + "d0_m", self.d0_m, lo=0.0, hi=1e3, lo_open=True)
-        check_number(p + "delta_bu", self.delta_bu, lo=1.0, hi=6.0)
-        check_number(p + "delta_ut", self.delta_ut, lo=1.0, hi=6.0)
-        check_number(p + "alpha", self.alpha, lo=0.0, hi=1.0, lo_open=True)
-        check_number(p + "pattern_exponent", self.pattern_exponent, lo=0.0, hi=20.0)
-        check_number(p + "wavelength_m", self.wavelength_m, lo=0.0, hi=10.0, lo_open=True)
+        for name, limits in _LIMITS.items():
+            store(self, name, check_number(p + name, getattr(self, name), **limits))
         check_choice(p + "pathloss", self.pathloss, PATHLOSS_MODELS)
-        check_number(p + "gain_tx_dbi", self.gain_tx_dbi, lo=-50.0, hi=80.0)
-        check_number(p + "gain_rx_dbi", self.gain_rx_dbi, lo=-50.0, hi=80.0)
-        if not isinstance(self.far_field, bool):
-            raise ConfigError(f"{p}far_field = {self.far_field!r} must be true or false")
-        check_number(p + "min_dist_m", self.min_dist_m, lo=0.0, hi=1.0, lo_open=True)
+        store(self, "far_field", check_bool(p + "far_field", self.far_field))
 
     @property
     def n_elements(self) -> int:

@@ -17,11 +17,18 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from marl_irs.config.channel_params import RATE_MODELS, ChannelParams
-from marl_irs.config.validate import ConfigError, check_choice, check_number, check_vector
+from marl_irs.config.validate import (
+    ConfigError,
+    check_choice,
+    check_number,
+    plain_vector,
+    store,
+)
 
 __all__ = [
     "ASSIGNMENT_METHODS",
     "LAYOUTS",
+    "REL_GAP_RANGE",
     "REWARDS",
     "SEPARATION_MODES",
     "TRACK_KINDS",
@@ -37,6 +44,52 @@ REWARDS: tuple[str, ...] = ("minrate", "paper")
 LAYOUTS: tuple[str, ...] = ("paper", "random")
 SEPARATION_MODES: tuple[str, ...] = ("penalty", "hard", "none")
 TRACK_KINDS: tuple[str, ...] = ("straight", "arc")
+#: the relative gap the ``exact`` solver accepts (``[0, 1)``, as
+#: :func:`marl_irs.assignment.solve` checks it)
+REL_GAP_RANGE: dict[str, Any] = {"lo": 0.0, "hi": 1.0, "hi_open": True}
+
+
+def _num(obj: Any, prefix: str, name: str, **limits: Any) -> Any:
+    """Check field ``name`` of ``obj`` (:func:`check_number`) and store its plain value."""
+    value = check_number(f"{prefix}.{name}", getattr(obj, name), **limits)
+    store(obj, name, value)
+    return value
+
+
+def _opt_num(obj: Any, prefix: str, name: str, **limits: Any) -> Any:
+    """:func:`_num` for a field that may be ``None``."""
+    return None if getattr(obj, name) is None else _num(obj, prefix, name, **limits)
+
+
+def _vec(obj: Any, prefix: str, name: str, length: int) -> tuple:
+    """Check a vector field (:func:`plain_vector`) and store it as a tuple of plain numbers."""
+    value = plain_vector(f"{prefix}.{name}", getattr(obj, name), length)
+    store(obj, name, value)
+    return value
+
+
+def _seq(obj: Any, prefix: str, name: str) -> tuple | None:
+    """A list/tuple field (or ``None``) stored as a tuple; anything else is refused."""
+    value = getattr(obj, name)
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+        raise ConfigError(f"{prefix}.{name} = {value!r} must be a list (or null)")
+    value = tuple(value)
+    store(obj, name, value)
+    return value
+
+
+def _part(obj: Any, prefix: str, name: str, cls: type) -> Any:
+    """A nested section must be an instance of its dataclass (dicts: see from_dict)."""
+    value = getattr(obj, name)
+    if not isinstance(value, cls):
+        raise ConfigError(
+            f"{prefix}.{name} must be a {cls.__name__}, got {type(value).__name__} "
+            "(build a config from plain dicts with marl_irs.config.env_config_from_dict or "
+            "build_config)"
+        )
+    return value
 
 
 @dataclass(frozen=True)
@@ -57,25 +110,22 @@ class TrackConfig:
     end_deg: float = 30.0
 
     def validate(self, prefix: str) -> None:
+        """Raise :class:`ConfigError` naming the first bad field (every field is checked)."""
         check_choice(f"{prefix}.kind", self.kind, TRACK_KINDS)
-        if self.kind == "straight":
-            a = check_vector(f"{prefix}.start_xy_m", self.start_xy_m, 2)
-            b = check_vector(f"{prefix}.end_xy_m", self.end_xy_m, 2)
-            if a == b:
-                raise ConfigError(
-                    f"{prefix}.start_xy_m and {prefix}.end_xy_m must differ "
-                    "(a track needs length > 0)"
-                )
-        else:
-            check_vector(f"{prefix}.center_xy_m", self.center_xy_m, 2)
-            check_number(f"{prefix}.radius_m", self.radius_m, lo=1.0, hi=1e6)
-            check_number(f"{prefix}.start_deg", self.start_deg, lo=-720.0, hi=720.0)
-            check_number(f"{prefix}.end_deg", self.end_deg, lo=-720.0, hi=720.0)
-            if self.start_deg == self.end_deg:
-                raise ConfigError(
-                    f"{prefix}.start_deg and {prefix}.end_deg must differ "
-                    "(a track needs length > 0)"
-                )
+        a = _vec(self, prefix, "start_xy_m", 2)
+        b = _vec(self, prefix, "end_xy_m", 2)
+        _vec(self, prefix, "center_xy_m", 2)
+        _num(self, prefix, "radius_m", lo=1.0, hi=1e6)
+        _num(self, prefix, "start_deg", lo=-720.0, hi=720.0)
+        _num(self, prefix, "end_deg", lo=-720.0, hi=720.0)
+        if self.kind == "straight" and a == b:
+            raise ConfigError(
+                f"{prefix}.start_xy_m and {prefix}.end_xy_m must differ (a track needs length > 0)"
+            )
+        if self.kind == "arc" and self.start_deg == self.end_deg:
+            raise ConfigError(
+                f"{prefix}.start_deg and {prefix}.end_deg must differ (a track needs length > 0)"
+            )
 
 
 @dataclass(frozen=True)
@@ -105,29 +155,32 @@ class UAVConfig:
     band_penalty: float = 0.1
 
     def validate(self, prefix: str, n_uav: int) -> None:
-        check_number(f"{prefix}.v_max_mps", self.v_max_mps, lo=0.0, hi=1000.0, lo_open=True)
-        check_number(f"{prefix}.l_min_m", self.l_min_m, lo=0.0, hi=20000.0, lo_open=True)
-        check_number(f"{prefix}.l_max_m", self.l_max_m, lo=0.0, hi=20000.0, lo_open=True)
+        """Raise :class:`ConfigError` naming the first bad field."""
+        _num(self, prefix, "v_max_mps", lo=0.0, hi=1000.0, lo_open=True)
+        _num(self, prefix, "l_min_m", lo=0.0, hi=20000.0, lo_open=True)
+        _num(self, prefix, "l_max_m", lo=0.0, hi=20000.0, lo_open=True)
         if self.l_min_m >= self.l_max_m:
             raise ConfigError(
                 f"{prefix}.l_min_m = {self.l_min_m!r} must be < {prefix}.l_max_m = {self.l_max_m!r}"
             )
-        check_number(f"{prefix}.min_separation_m", self.min_separation_m, lo=0.0, hi=10000.0)
+        _num(self, prefix, "min_separation_m", lo=0.0, hi=10000.0)
         check_choice(f"{prefix}.separation", self.separation, SEPARATION_MODES)
-        check_number(f"{prefix}.separation_penalty", self.separation_penalty, lo=0.0, hi=1e6)
-        check_number(f"{prefix}.band_penalty", self.band_penalty, lo=0.0, hi=1e6)
-        if self.start_m is not None:
-            if len(self.start_m) != n_uav:
+        _num(self, prefix, "separation_penalty", lo=0.0, hi=1e6)
+        _num(self, prefix, "band_penalty", lo=0.0, hi=1e6)
+        start = _seq(self, prefix, "start_m")
+        if start is not None:
+            if len(start) != n_uav:
                 raise ConfigError(
-                    f"{prefix}.start_m has {len(self.start_m)} positions, must have n_uav = {n_uav}"
+                    f"{prefix}.start_m has {len(start)} positions, must have n_uav = {n_uav}"
                 )
-            for u, pos in enumerate(self.start_m):
-                xyz = check_vector(f"{prefix}.start_m[{u}]", pos, 3)
+            plain = tuple(plain_vector(f"{prefix}.start_m[{u}]", p, 3) for u, p in enumerate(start))
+            for u, xyz in enumerate(plain):
                 if not self.l_min_m <= xyz[2] <= self.l_max_m:
                     raise ConfigError(
-                        f"{prefix}.start_m[{u}] altitude {xyz[2]!r} is out of range: must be in "
-                        f"[l_min_m, l_max_m] = [{self.l_min_m}, {self.l_max_m}]"
+                        f"{prefix}.start_m[{u}] altitude {float(xyz[2])!r} is out of range: must "
+                        f"be in [l_min_m, l_max_m] = [{self.l_min_m}, {self.l_max_m}]"
                     )
+            store(self, "start_m", plain)
 
 
 @dataclass(frozen=True)
@@ -150,19 +203,34 @@ class RailwayConfig:
     direction: tuple[int, ...] | None = None
 
     def validate(self, prefix: str, n_train: int, n_tracks: int) -> None:
-        check_number(f"{prefix}.speed_mps", self.speed_mps, lo=0.0, hi=1000.0)
+        """Raise :class:`ConfigError` naming the first bad field."""
+        _num(self, prefix, "speed_mps", lo=0.0, hi=1000.0)
         for name in ("track", "start_s_m", "direction"):
-            val = getattr(self, name)
+            val = _seq(self, prefix, name)
             if val is not None and len(val) != n_train:
                 raise ConfigError(
                     f"{prefix}.{name} has {len(val)} entries, must have n_train = {n_train}"
                 )
-        for m, k in enumerate(self.track or ()):
-            check_number(f"{prefix}.track[{m}]", k, lo=0, hi=n_tracks - 1, integer=True)
-        for m, s in enumerate(self.start_s_m or ()):
-            check_number(f"{prefix}.start_s_m[{m}]", s, lo=-1e6, hi=1e6)
-        for m, d in enumerate(self.direction or ()):
-            check_choice(f"{prefix}.direction[{m}]", d, (1, -1))
+        if self.track is not None:
+            hi = n_tracks - 1
+            kw = {"lo": 0, "hi": hi, "integer": True}
+            track = tuple(
+                check_number(f"{prefix}.track[{m}]", k, **kw) for m, k in enumerate(self.track)
+            )
+            store(self, "track", track)
+        if self.start_s_m is not None:
+            starts = tuple(
+                check_number(f"{prefix}.start_s_m[{m}]", s, lo=-1e6, hi=1e6)
+                for m, s in enumerate(self.start_s_m)
+            )
+            store(self, "start_s_m", starts)
+        if self.direction is not None:
+            dirs = []
+            for m, d in enumerate(self.direction):
+                d = check_number(f"{prefix}.direction[{m}]", d, lo=-1, hi=1, integer=True)
+                check_choice(f"{prefix}.direction[{m}]", d, (1, -1))
+                dirs.append(d)
+            store(self, "direction", tuple(dirs))
 
 
 def _default_tracks() -> tuple[TrackConfig, ...]:
@@ -231,33 +299,35 @@ class EnvConfig:
 
     def validate(self, prefix: str = "env") -> None:
         """Raise :class:`ConfigError` naming the first bad field."""
-        check_number(f"{prefix}.n_uav", self.n_uav, lo=1, hi=256, integer=True)
-        check_number(f"{prefix}.n_train", self.n_train, lo=1, hi=1024, integer=True)
-        check_number(f"{prefix}.dt_s", self.dt_s, lo=0.0, hi=60.0, lo_open=True)
-        check_number(f"{prefix}.horizon", self.horizon, lo=1, hi=100000, integer=True)
+        _num(self, prefix, "n_uav", lo=1, hi=256, integer=True)
+        _num(self, prefix, "n_train", lo=1, hi=1024, integer=True)
+        _num(self, prefix, "dt_s", lo=0.0, hi=60.0, lo_open=True)
+        _num(self, prefix, "horizon", lo=1, hi=100000, integer=True)
         check_choice(f"{prefix}.layout", self.layout, LAYOUTS)
-        bs = check_vector(f"{prefix}.bs_m", self.bs_m, 3)
-        area = check_vector(f"{prefix}.area_m", self.area_m, 4)
+        bs = _vec(self, prefix, "bs_m", 3)
+        area = _vec(self, prefix, "area_m", 4)
         if not (area[0] < area[1] and area[2] < area[3]):
             raise ConfigError(
                 f"{prefix}.area_m = {self.area_m!r} must satisfy x_min < x_max and y_min < y_max"
             )
-        if len(self.tracks) == 0:
+        tracks = _seq(self, prefix, "tracks")
+        if not tracks:
             raise ConfigError(f"{prefix}.tracks must hold at least one track")
-        for k, t in enumerate(self.tracks):
+        for k, t in enumerate(tracks):
             if not isinstance(t, TrackConfig):
                 raise ConfigError(
                     f"{prefix}.tracks[{k}] must be a TrackConfig, got {type(t).__name__}"
                 )
             t.validate(f"{prefix}.tracks[{k}]")
-        self.uav.validate(f"{prefix}.uav", self.n_uav)
+        _part(self, prefix, "uav", UAVConfig).validate(f"{prefix}.uav", self.n_uav)
         if bs[2] < 0 or bs[2] >= self.uav.l_min_m:
             raise ConfigError(
-                f"{prefix}.bs_m altitude {bs[2]!r} is out of range: "
+                f"{prefix}.bs_m altitude {float(bs[2])!r} is out of range: "
                 f"must be >= 0 and < uav.l_min_m = {self.uav.l_min_m}"
             )
-        self.train.validate(f"{prefix}.train", self.n_train, len(self.tracks))
-        self.channel.validate(f"{prefix}.channel")
+        train = _part(self, prefix, "train", RailwayConfig)
+        train.validate(f"{prefix}.train", self.n_train, len(tracks))
+        _part(self, prefix, "channel", ChannelParams).validate(f"{prefix}.channel")
         n_el = self.n_uav * self.channel.n_elements
         if self.n_train > n_el:
             raise ConfigError(
@@ -266,24 +336,13 @@ class EnvConfig:
                 "(every train needs at least one element)"
             )
         check_choice(f"{prefix}.rate_model", self.rate_model, RATE_MODELS)
-        if self.phase_bits is not None:
-            check_number(f"{prefix}.phase_bits", self.phase_bits, lo=1, hi=16, integer=True)
+        _opt_num(self, prefix, "phase_bits", lo=1, hi=16, integer=True)
         check_choice(f"{prefix}.assignment", self.assignment, ASSIGNMENT_METHODS)
-        check_number(f"{prefix}.assignment_rel_gap", self.assignment_rel_gap, lo=0.0, hi=1.0)
-        if self.assignment_time_limit_s is not None:
-            check_number(
-                f"{prefix}.assignment_time_limit_s",
-                self.assignment_time_limit_s,
-                lo=0.0,
-                hi=1e6,
-                lo_open=True,
-            )
+        _num(self, prefix, "assignment_rel_gap", **REL_GAP_RANGE)
+        _opt_num(self, prefix, "assignment_time_limit_s", lo=0.0, hi=1e6, lo_open=True)
         check_choice(f"{prefix}.reward", self.reward, REWARDS)
-        check_number(f"{prefix}.r0_bps", self.r0_bps, lo=0.0, hi=1e15)
-        if self.reward_scale_bps is not None:
-            check_number(
-                f"{prefix}.reward_scale_bps", self.reward_scale_bps, lo=0.0, hi=1e15, lo_open=True
-            )
+        _num(self, prefix, "r0_bps", lo=0.0, hi=1e15)
+        _opt_num(self, prefix, "reward_scale_bps", lo=0.0, hi=1e15, lo_open=True)
 
     @property
     def n_elements(self) -> int:

@@ -26,6 +26,8 @@ __all__ = [
     "check_number",
     "check_vector",
     "plain_number",
+    "plain_vector",
+    "store",
 ]
 
 
@@ -51,15 +53,11 @@ def plain_number(value: Any, *, integer: bool = False) -> int | float | None:
     """
     if isinstance(value, (bool, np.bool_)):
         return None
-    if isinstance(value, int):
-        return value
-    if isinstance(value, np.integer):
+    if isinstance(value, (int, np.integer)):
         return int(value)
     if integer:
         return None
-    if isinstance(value, float):
-        return value
-    if isinstance(value, np.floating):
+    if isinstance(value, (float, np.floating)):  # np.float64 is a float subclass: made plain
         return float(value)
     return None
 
@@ -83,16 +81,16 @@ def check_number(
     if plain is None:
         kind = "an integer" if integer else "a real number"
         extra = f" {rng}" if rng else ""
-        raise ConfigError(f"{name} = {value!r} ({type(value).__name__}) must be {kind}{extra}")
+        raise ConfigError(f"{name} = {value!r} must be {kind}{extra} (got {type(value).__name__})")
     if not integer and not math.isfinite(plain):
-        raise ConfigError(f"{name} = {value!r} must be finite")
+        raise ConfigError(f"{name} = {plain!r} must be finite")
     ok = True
     if lo is not None and (plain <= lo if lo_open else plain < lo):
         ok = False
     if hi is not None and (plain >= hi if hi_open else plain > hi):
         ok = False
     if not ok:
-        raise ConfigError(f"{name} = {value!r} is out of range: must be {rng}")
+        raise ConfigError(f"{name} = {plain!r} is out of range: must be {rng}")
     return plain
 
 
@@ -101,7 +99,7 @@ def check_bool(name: str, value: Any) -> bool:
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     raise ConfigError(
-        f"{name} = {value!r} ({type(value).__name__}) must be a boolean (true or false)"
+        f"{name} = {value!r} must be a boolean, true or false (got {type(value).__name__})"
     )
 
 
@@ -135,3 +133,17 @@ def check_vector(name: str, value: Any, length: int = 3) -> tuple[float, ...]:
     if not all(math.isfinite(v) for v in seq):
         raise ConfigError(f"{name} = {value!r} must be finite")
     return tuple(seq)
+
+
+def store(obj: Any, name: str, value: Any) -> None:
+    """Set field ``name`` of a frozen dataclass ``obj`` to its checked, plain value (used by
+    the ``validate`` methods, so a config holds Python numbers and tuples only)."""
+    if getattr(obj, name) is not value:
+        object.__setattr__(obj, name, value)
+
+
+def plain_vector(name: str, value: Any, length: int) -> tuple[int | float, ...]:
+    """:func:`check_vector`, returning the entries as plain Python numbers of their own kind
+    (``int`` stays ``int``, numpy scalars become Python ones) in a tuple."""
+    check_vector(name, value, length)
+    return tuple(plain_number(v) for v in value)  # type: ignore[misc]

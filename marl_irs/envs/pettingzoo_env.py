@@ -23,6 +23,7 @@ from marl_irs.sim import Simulator
 
 __all__ = ["IRSUAVParallelEnv"]
 
+
 class IRSUAVParallelEnv(ParallelEnv):
     """UAV-IRS relaying to high-speed trains as a PettingZoo ``ParallelEnv``.
 
@@ -73,7 +74,8 @@ class IRSUAVParallelEnv(ParallelEnv):
             a: spaces.Box(-1.0, 1.0, (3,), np.float32) for a in self.possible_agents
         }
         self.state_space = spaces.Box(-np.inf, np.inf, (self.sim.state_dim,), np.float32)
-        self._zero_action = np.zeros(3, dtype=np.float32)
+        self._agent_set = frozenset(self.possible_agents)
+        self._act_shape = (3,) if self.cfg.n_uav == 1 else (self.cfg.n_uav, 3)
         self._figure = None
         self.last_step = None
 
@@ -100,7 +102,13 @@ class IRSUAVParallelEnv(ParallelEnv):
         return {a: arr[i] for i, a in enumerate(self.possible_agents)}
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        """Start an episode. ``options={"scenario": Scenario}`` replays given initial conditions."""
+        """Start an episode. ``options={"scenario": Scenario}`` replays given initial conditions.
+
+        ``seed``: ``None`` or a non-negative integer (numpy integers too; ``1.5``, ``True`` and
+        ``-1`` are refused with a :class:`marl_irs.config.ConfigError`, a ``ValueError``).
+        """
+        if options is not None and not isinstance(options, dict):
+            raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
         scenario = (options or {}).get("scenario")
         obs = self.sim.reset(seed=seed, scenario=scenario)
         self.agents = list(self.possible_agents)
@@ -110,25 +118,36 @@ class IRSUAVParallelEnv(ParallelEnv):
         return self._obs(obs[0].numpy()), self._infos()
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """One slot with ``actions = {agent: (dx, dy, dz)}`` for every agent in ``agents``.
+
+        Raises:
+            RuntimeError: the episode has ended (``agents`` is empty): call :meth:`reset`.
+            TypeError: ``actions`` is not a dict.
+            ValueError: an agent is missing or unknown, or an action is not 3 real numbers.
+        """
         if not self.agents:
-            return {}, {}, {}, {}, {}
-        unknown = set(actions) - set(self.possible_agents)
-        if unknown:
-            raise ValueError(
-                f"actions for unknown agents {sorted(unknown)}: agents are {self.possible_agents}"
+            raise RuntimeError(
+                "step() after the end of the episode (agents is empty): call reset() first"
             )
-        zero = self._zero_action
+        try:
+            keys = actions.keys()
+        except AttributeError:
+            raise TypeError(
+                f"actions must be a dict {{agent: action}} over {self.possible_agents}, "
+                f"got {type(actions).__name__}"
+            ) from None
+        if keys != self._agent_set:
+            self._bad_agents(keys)
         if len(self.possible_agents) == 1:
-            act = np.asarray(actions.get(self.possible_agents[0], zero), dtype=np.float32).reshape(
-                1, 3
-            )
+            act = np.asarray(actions[self.possible_agents[0]])
         else:
-            act = np.stack(
-                [
-                    np.asarray(actions.get(a, zero), dtype=np.float32).reshape(3)
-                    for a in self.possible_agents
-                ]
-            )
+            try:
+                act = np.stack([np.asarray(actions[a]) for a in self.possible_agents])
+            except ValueError:  # actions of different shapes
+                act = None
+        if act is None or act.dtype.kind not in "biuf" or act.shape != self._act_shape:
+            self._bad_action(actions)
+        act = act.astype(np.float32, copy=False).reshape(-1, 3)
         out = self.sim.step_arrays(act)
         self.last_step = out
         agents = self.agents
@@ -145,6 +164,30 @@ class IRSUAVParallelEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos
+
+    def _bad_agents(self, keys: Any) -> None:
+        """Raise the error for an action dict whose agents are not those of the episode."""
+        have, want = set(keys), self._agent_set
+        missing = [a for a in self.possible_agents if a not in have]
+        unknown = sorted(map(repr, have - want))
+        parts = [f"no action for agent(s) {missing}"] if missing else []
+        parts += [f"unknown agent(s) {', '.join(unknown)}"] if unknown else []
+        raise ValueError(f"actions: {'; '.join(parts)}: agents are {self.possible_agents}")
+
+    def _bad_action(self, actions: dict[str, Any]) -> None:
+        """Raise the error naming the first agent whose action is not 3 real numbers."""
+        for a in self.possible_agents:
+            try:
+                v = np.asarray(actions[a])
+                ok = v.dtype.kind in "biuf" and v.shape == (3,)
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise ValueError(
+                    f"actions[{a!r}] = {actions[a]!r}: must be 3 real numbers, shape (3,) "
+                    f"(the action space {self._act_spaces[a]})"
+                )
+        raise ValueError("actions: not one array of 3 real numbers per agent")  # unreachable
 
     def state(self) -> np.ndarray:
         return self.sim.global_state()[0].to(torch.float32).numpy()

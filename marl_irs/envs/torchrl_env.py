@@ -25,6 +25,13 @@ key                                      shape             meaning
                                          ``[B, M]``
 =======================================  ================  =========================================
 
+Episodes end at the horizon (``truncated``) or earlier (``terminated``, the ``paper`` reward);
+TorchRL does not reset by itself: ``step_and_maybe_reset`` (collectors) and ``rollout`` reset the
+environments that are done. An environment that terminated before the horizon may be stepped
+along with the others (its outputs are then meaningless, as TorchRL's partial steps allow), but
+stepping one that reached the horizon without resetting it raises a ``RuntimeError``: no
+environment runs past its horizon.
+
 Partial resets: ``_reset`` honours ``"_reset"`` (``[B, 1]``) and ``("uav", "_reset")``
 (``[B, U, 1]``); only those environments get new scenarios (sampled in one batched call).
 """
@@ -38,7 +45,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from marl_irs.config import EnvConfig, build_config
+from marl_irs.config import EnvConfig, build_config, check_number
 from marl_irs.envs.keys import GROUP
 from marl_irs.sim import Simulator, StepOutput
 
@@ -81,7 +88,7 @@ class IRSUAVBatchedEnv(EnvBase):
             if num_envs is not None and num_envs != bs[0]:
                 raise ValueError(f"num_envs = {num_envs} and batch_size = {bs} disagree")
             num_envs = bs[0]
-        num_envs = 1 if num_envs is None else int(num_envs)
+        num_envs = 1 if num_envs is None else check_number("num_envs", num_envs, lo=1, integer=True)
         cfg = build_config(config, n_uav=n_uav, n_train=n_train, **overrides)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.cfg = cfg
@@ -89,6 +96,7 @@ class IRSUAVBatchedEnv(EnvBase):
             cfg, num_envs, device=device, dtype=dtype, seed=seed, record_paths=record_paths
         )
         self.n_agents = cfg.n_uav
+        self.horizon = cfg.horizon
         self._make_specs()
 
     # ------------------------------------------------------------------ specs
@@ -217,12 +225,25 @@ class IRSUAVBatchedEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get((GROUP, "action"))
+        past = self.sim.t >= self.horizon
+        if bool(past.any()):
+            self._past_horizon(past)
         out: StepOutput = self.sim.step(action)
         self.last_step = out
         return self._output(out.obs, out.reward, out.terminated, out.truncated)
 
+    def _past_horizon(self, past: torch.Tensor) -> None:
+        envs = past.nonzero().flatten().tolist()
+        shown = envs[:8] + (["..."] if len(envs) > 8 else [])
+        raise RuntimeError(
+            f"step() on {len(envs)} environment(s) {shown} that reached the horizon "
+            f"({self.horizon} slots) and were truncated: reset them first (reset() with "
+            '"_reset" for those, or step_and_maybe_reset / rollout, which do it)'
+        )
+
     def _set_seed(self, seed: int | None) -> None:
         # like PettingZooWrapper (which calls ``env.reset(seed=seed)``): reseed and reset, so
-        # ``set_seed(s); reset()`` yields the same episodes on both front-ends
+        # ``set_seed(s); reset()`` yields the same episodes on both front-ends; the simulator
+        # refuses a seed that is not a non-negative integer
         if seed is not None:
-            self.sim.reset(seed=int(seed))
+            self.sim.reset(seed=seed)

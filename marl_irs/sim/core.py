@@ -37,14 +37,14 @@ import torch
 from torch import Tensor
 
 from marl_irs.arrays import namespace
-from marl_irs.config import EnvConfig
+from marl_irs.config import EnvConfig, check_number
 from marl_irs.geometry import (
     TrackSegments,
     TrainState,
     move_uavs,
     point_on_segments,
 )
-from marl_irs.sim.episodes import EpisodeStarts
+from marl_irs.sim.episodes import EpisodeStarts, check_seed
 from marl_irs.sim.rules import (
     StepArrays,
     StepOutput,
@@ -107,8 +107,8 @@ class Simulator(EpisodeStarts):
     ) -> None:
         if not isinstance(cfg, EnvConfig):
             raise TypeError(f"cfg must be an EnvConfig, got {type(cfg).__name__}")
-        if int(batch_size) < 1:
-            raise ValueError(f"batch_size = {batch_size} must be >= 1")
+        batch_size = check_number("batch_size", batch_size, lo=1, integer=True)
+        seed = check_seed(seed)
         if executor not in EXECUTORS:
             raise ValueError(
                 f"executor = {executor!r} is not allowed: choose one of {list(EXECUTORS)}"
@@ -159,6 +159,7 @@ class Simulator(EpisodeStarts):
             paper_template(cfg, dtype, str(self.device)) if cfg.layout == "paper" else None
         )
         self._arange = torch.arange(self.batch_size, device=self.device)
+        self._action_core = tuple(d for d in (self.batch_size, u, 3) if d != 1)
         self._paper_start: tuple | None = None
         self.reset()
 
@@ -202,8 +203,8 @@ class Simulator(EpisodeStarts):
 
     # ------------------------------------------------------------------ step
     def step(self, action: Tensor) -> StepOutput:
-        """Advance every environment one slot with UAV actions ``[B, U, 3]`` (any real values;
-        clipped to ``[-1, 1]``, NaN = 0)."""
+        """Advance every environment one slot with UAV actions ``[B, U, 3]`` (size-1 dimensions
+        may be left out; any real values, clipped to ``[-1, 1]``, NaN = 0; else an error)."""
         out = self._step(action)
         if self.single is None:
             return out
@@ -220,8 +221,18 @@ class Simulator(EpisodeStarts):
         if self.single is not None:
             out = self._step(action)
             return StepArrays(*(getattr(out, f)[0, ...] for f in _STEP_FIELDS))
-        out = self.step(torch.as_tensor(np.asarray(action)).reshape(1, self.n_uav, 3))
+        a = np.asarray(action)
+        self._check_action(a.shape, a.dtype.kind)
+        out = self.step(torch.as_tensor(a))
         return StepArrays(*(getattr(out, f)[0].numpy() for f in _STEP_FIELDS))
+
+    def _check_action(self, shape: tuple, kind: str) -> None:
+        """Refuse a non-real action (numpy dtype ``kind``) or one not ``[B, U, 3]``."""
+        if kind not in "biuf":
+            raise TypeError(f"action must be real, got dtype kind {kind!r} ('c': complex)")
+        want = (self.batch_size, self.n_uav, 3)  # size-1 dimensions may be left out
+        if shape != want and tuple(d for d in shape if d != 1) != self._action_core:
+            raise ValueError(f"action has shape {list(shape)}, must be [B, U, 3] = {list(want)}")
 
     def _state(self) -> tuple:
         """``bs, uav, trains, segments, R̄, scale, t, done`` in the step's namespace: the
@@ -256,9 +267,12 @@ class Simulator(EpisodeStarts):
         xp, cfg, ucfg = self._xp, self.cfg, self.cfg.uav
         b, u = self.batch_size, self.n_uav
         if self.single is None:
-            action = torch.as_tensor(action, device=self.device).to(self.dtype).reshape(b, u, 3)
+            action = torch.as_tensor(action, device=self.device)
+            self._check_action(action.shape, "c" if action.is_complex() else "f")
+            action = action.to(self.dtype).reshape(b, u, 3)
         else:
             a = action.detach().cpu().numpy() if isinstance(action, Tensor) else np.asarray(action)
+            self._check_action(a.shape, a.dtype.kind)
             action = a.astype(self.single.dt, copy=False).reshape(b, u, 3)
         bs, uav, trains, seg, prev, scale, t, done = self._state()
         # 1. trains

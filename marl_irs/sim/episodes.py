@@ -7,14 +7,25 @@ A mixin holding the reset half of the simulator's state handling; the step half 
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import torch
 from torch import Tensor
 
+from marl_irs.config import check_number
 from marl_irs.geometry import TrackSegments, TrainState, point_on_segments, track_segments
 from marl_irs.scenario import Scenario, make_scenarios, scenario_to
 
-__all__ = ["EpisodeStarts"]
+__all__ = ["EpisodeStarts", "check_seed"]
+
+#: the seeds ``torch.Generator.manual_seed`` takes without wrapping negative ones around
+SEED_MAX = 2**64 - 1
+
+
+def check_seed(seed: Any, name: str = "seed") -> int | None:
+    """``None`` or a non-negative integer (numpy integers too; ``1.5``, ``True``, ``-1`` are
+    refused with a :class:`ConfigError`, a ``ValueError``), as a Python ``int``."""
+    return None if seed is None else check_number(name, seed, lo=0, hi=SEED_MAX, integer=True)
 
 
 class EpisodeStarts:
@@ -49,8 +60,9 @@ class EpisodeStarts:
         Returns:
             the observation ``[B, U, obs_dim]`` of all environments.
         """
+        seed = check_seed(seed)
         if seed is not None:
-            self.generator.manual_seed(int(seed))
+            self.generator.manual_seed(seed)
         full = mask is None or bool(torch.as_tensor(mask).all())
         if full:
             idx = None
