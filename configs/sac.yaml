@@ -12,7 +12,15 @@ env:
 
 seed: 0                   # one seed fixes env sampling, exploration, initialisation and updates
 threads: 1                # torch CPU threads (0 = torch default); 1 is fastest for these small nets on 2 cores
-resume: null              # run directory (or checkpoint) to continue exactly where it stopped
+resume: null              # run directory (or checkpoint) to continue exactly where it stopped, in
+                          # its own directory. Repeat the run's overrides: any other change that
+                          # alters the run (seed, env, network, optim, buffer, eval, budgets) is
+                          # refused with the list of differences; collector.total_frames (extend),
+                          # logger.*, checkpoint.*, buffer.in_checkpoint and threads may change and
+                          # are recorded in summary.json's "resumes". A finished run is left as it is.
+resume_to_new_dir: false  # true: continue the resumed run in a new run directory instead
+overwrite: false          # true: start even if the run directory holds another run's results
+                          # (they are deleted first); false: such a start is refused
 stop_after_batches: null  # stop after this many batches in this process (simulates a killed run)
 
 network:
@@ -41,27 +49,33 @@ collector:
 
 buffer:
   capacity: 300000        # transitions in the replay buffer (TensorDictReplayBuffer + LazyTensorStorage)
-  in_checkpoint: true     # save the buffer with each checkpoint, for an exact resume
+  in_checkpoint: true     # save the buffer with each checkpoint, for an exact resume (most of a
+                          # checkpoint's size: see README "Checkpoints"); false: resume refills it
 
 eval:
   every_batches: 10       # evaluate every N batches (0 = only at the end)
   random_scenarios: 4     # held-out random-layout scenarios besides the paper scenario
   scenario_seed: 2024     # seed of the held-out scenarios (disjoint from training seeds)
   assignment: exact       # assignment used in evaluation: exact (CP-SAT) | fast | equal | random
-  rel_gap: 1.0e-3         # exact: certified relative optimality gap accepted in evaluation
+  rel_gap: 1.0e-3         # exact: certified relative optimality gap accepted in evaluation, in [0, 1)
   time_limit_s: 0.2       # exact: wall-clock limit per slot instance; the best assignment found is used. 1 UAV
                           # proves in ~1 ms; several UAVs often need CP-SAT past it (then within ~1 % of the bound)
   oracle: true            # DP oracle on the paper scenario (1 UAV) for the optimality gap
   figure: true            # trajectory figure at each evaluation (PNG + wandb/tensorboard image)
 
 checkpoint:
-  every_batches: 50       # periodic checkpoints (0 = final only)
+  every_batches: 50       # periodic checkpoints (0 = final only; SIGINT/SIGTERM always save one)
+  keep_last: 2            # checkpoints kept in <run>/checkpoints; older ones deleted after each save
 
 hydra:
   run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    # a new run: outputs/<date>/<time to the microsecond> (two runs never share one);
+    # resume=<run>: that run's directory (resume_to_new_dir=true: a new one)
+    dir: ${marl_irs_run_dir:${resume},${resume_to_new_dir},'outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}'}
   sweep:
-    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
     subdir: ${hydra.job.num}
+  # Hydra's own record; a resume in place writes it to .hydra/resume-<time>, keeping the original
+  output_subdir: ${marl_irs_output_subdir:${resume},${resume_to_new_dir}}
   job:
     chdir: false

@@ -1,7 +1,9 @@
 """Multi-agent SAC training: the entry point :func:`marl_irs.training.loop.train` (which
 ``train/sac.py`` and the evaluation call; Hydra glue and worker processes in
 :mod:`~marl_irs.training.launch`), and its parts: validated config, SAC modules, env builders,
-checkpoints, loggers, evaluation and policy loading (:func:`load_policy`)."""
+checkpoints (``checkpoint``: pickle-free, verified files from ``safe_io`` and ``buffer_io``),
+run directories (``rundir``), clean stops on signals (``signals``), loggers, evaluation and
+policy loading (:func:`load_policy`)."""
 
 from marl_irs.training.config import TrainConfig, train_config_from_dict
 

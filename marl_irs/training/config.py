@@ -5,8 +5,10 @@ is a validated :class:`marl_irs.config.EnvConfig`. The YAML's env node also carr
 front-end keys that are not part of the scenario, ``backend`` (``batched`` | ``pettingzoo``)
 and ``num_envs``: they become :attr:`TrainConfig.env_runtime` (:class:`EnvRuntimeConfig`), and
 :meth:`TrainConfig.to_dict` puts them back under ``env``, so that the dict has the YAML's shape
-and ``train_config_from_dict(cfg.to_dict()) == cfg``. Unknown keys and out-of-range values
-raise :class:`ConfigError` naming the field.
+and ``train_config_from_dict(cfg.to_dict()) == cfg``. Unknown keys, values of the wrong
+type (``2.0`` or ``'4'`` for an integer, a string for a yes/no field) and out-of-range values
+raise :class:`ConfigError` naming the field, before anything is built; numpy numbers are
+accepted and stored as plain Python values.
 """
 
 from __future__ import annotations
@@ -14,15 +16,43 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
 from marl_irs.config import EnvConfig, env_config_from_dict
-from marl_irs.config.validate import ConfigError, check_choice, check_number
+from marl_irs.config.validate import ConfigError, check_bool, check_choice, check_number, store
 
 BACKENDS = ("batched", "pettingzoo")
 LOGGERS = ("wandb", "csv", "tensorboard", "none")
 ACTIVATIONS = ("relu", "tanh", "elu")
+
+
+def _field(p: str, name: str) -> str:
+    return f"{p}.{name}" if p else name
+
+
+def _int(obj: Any, p: str, name: str, lo: float, hi: float) -> None:
+    """Check an integer field of ``obj`` (strict: no 2.0, '4', True) and store it plain."""
+    value = check_number(_field(p, name), getattr(obj, name), lo=lo, hi=hi, integer=True)
+    store(obj, name, value)
+
+
+def _real(obj: Any, p: str, name: str, **bounds: Any) -> None:
+    """Check a real field of ``obj`` and store it as a plain Python number."""
+    store(obj, name, check_number(_field(p, name), getattr(obj, name), **bounds))
+
+
+def _bool(obj: Any, p: str, *names: str) -> None:
+    """Check yes/no fields of ``obj`` (booleans only) and store them as ``bool``."""
+    for name in names:
+        store(obj, name, check_bool(_field(p, name), getattr(obj, name)))
+
+
+def _str(obj: Any, p: str, name: str) -> None:
+    value = getattr(obj, name)
+    if not isinstance(value, str):
+        raise ConfigError(f"{_field(p, name)} = {value!r} must be a string")
 
 
 @dataclass(frozen=True)
@@ -36,12 +66,10 @@ class NetworkConfig:
     centralised_critic: bool = True  #: critics see every UAV's observation and action
 
     def validate(self, p: str) -> None:
-        check_number(f"{p}.hidden", self.hidden, lo=1, hi=8192, integer=True)
-        check_number(f"{p}.depth", self.depth, lo=0, hi=16, integer=True)
+        _int(self, p, "hidden", 1, 8192)
+        _int(self, p, "depth", 0, 16)
         check_choice(f"{p}.activation", self.activation, ACTIVATIONS)
-        for name in ("share_params", "centralised_critic"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"{p}.{name} = {getattr(self, name)!r} must be true or false")
+        _bool(self, p, "share_params", "centralised_critic")
 
 
 @dataclass(frozen=True)
@@ -63,16 +91,14 @@ class OptimConfig:
 
     def validate(self, p: str) -> None:
         for name in ("lr_actor", "lr_critic", "lr_alpha"):
-            check_number(f"{p}.{name}", getattr(self, name), lo=0.0, hi=1.0, lo_open=True)
-        check_number(f"{p}.gamma", self.gamma, lo=0.0, hi=1.0)
-        check_number(f"{p}.tau", self.tau, lo=0.0, hi=1.0, lo_open=True)
-        check_number(f"{p}.alpha_init", self.alpha_init, lo=0.0, hi=100.0, lo_open=True)
-        check_number(f"{p}.reward_scale", self.reward_scale, lo=0.0, hi=1e6, lo_open=True)
-        check_number(f"{p}.batch_size", self.batch_size, lo=1, hi=1_000_000, integer=True)
-        check_number(
-            f"{p}.updates_per_frame", self.updates_per_frame, lo=0.0, hi=64.0, lo_open=True
-        )
-        check_number(f"{p}.max_grad_norm", self.max_grad_norm, lo=0.0, hi=1e6)
+            _real(self, p, name, lo=0.0, hi=1.0, lo_open=True)
+        _real(self, p, "gamma", lo=0.0, hi=1.0)
+        _real(self, p, "tau", lo=0.0, hi=1.0, lo_open=True)
+        _real(self, p, "alpha_init", lo=0.0, hi=100.0, lo_open=True)
+        _real(self, p, "reward_scale", lo=0.0, hi=1e6, lo_open=True)
+        _int(self, p, "batch_size", 1, 1_000_000)
+        _real(self, p, "updates_per_frame", lo=0.0, hi=64.0, lo_open=True)
+        _real(self, p, "max_grad_norm", lo=0.0, hi=1e6)
 
 
 @dataclass(frozen=True)
@@ -84,12 +110,10 @@ class CollectorConfig:
     init_random_frames: int = 10_240  #: uniformly random actions first
 
     def validate(self, p: str) -> None:
-        check_number(f"{p}.total_frames", self.total_frames, lo=1, hi=1e12, integer=True)
+        _int(self, p, "total_frames", 1, 1e12)
         if self.frames_per_batch is not None:
-            check_number(f"{p}.frames_per_batch", self.frames_per_batch, lo=1, hi=1e9, integer=True)
-        check_number(
-            f"{p}.init_random_frames", self.init_random_frames, lo=0, hi=1e12, integer=True
-        )
+            _int(self, p, "frames_per_batch", 1, 1e9)
+        _int(self, p, "init_random_frames", 0, 1e12)
 
 
 @dataclass(frozen=True)
@@ -100,7 +124,8 @@ class BufferConfig:
     in_checkpoint: bool = True  #: save the buffer with checkpoints (exact resume)
 
     def validate(self, p: str) -> None:
-        check_number(f"{p}.capacity", self.capacity, lo=1, hi=1e9, integer=True)
+        _int(self, p, "capacity", 1, 1e9)
+        _bool(self, p, "in_checkpoint")
 
 
 @dataclass(frozen=True)
@@ -111,7 +136,7 @@ class EvalConfig:
     random_scenarios: int = 4  #: held-out random-layout scenarios besides the paper one
     scenario_seed: int = 2024  #: seed of the held-out scenarios (never used for training)
     assignment: str = "exact"  #: assignment method during evaluation
-    rel_gap: float = 1e-3  #: exact solver: certified relative gap accepted during evaluation
+    rel_gap: float = 1e-3  #: exact solver: certified relative gap accepted, in [0, 1) as solve's
     time_limit_s: float = (
         0.2  #: exact solver: limit per instance during evaluation (best found is used)
     )
@@ -119,20 +144,25 @@ class EvalConfig:
     figure: bool = True  #: trajectory figure at each evaluation
 
     def validate(self, p: str) -> None:
-        check_number(f"{p}.every_batches", self.every_batches, lo=0, hi=1e9, integer=True)
-        check_number(f"{p}.random_scenarios", self.random_scenarios, lo=0, hi=10_000, integer=True)
-        check_number(f"{p}.scenario_seed", self.scenario_seed, lo=0, hi=2**62, integer=True)
+        _int(self, p, "every_batches", 0, 1e9)
+        _int(self, p, "random_scenarios", 0, 10_000)
+        _int(self, p, "scenario_seed", 0, 2**62)
         check_choice(f"{p}.assignment", self.assignment, ("exact", "fast", "equal", "random"))
-        check_number(f"{p}.rel_gap", self.rel_gap, lo=0.0, hi=1.0)
-        check_number(f"{p}.time_limit_s", self.time_limit_s, lo=0.0, hi=1e6, lo_open=True)
+        _real(self, p, "rel_gap", lo=0.0, hi=1.0, hi_open=True)  # solve(): rel_gap in [0, 1)
+        _real(self, p, "time_limit_s", lo=0.0, hi=1e6, lo_open=True)
+        _bool(self, p, "oracle", "figure")
 
 
 @dataclass(frozen=True)
 class CheckpointConfig:
+    """Checkpoints (``<run>/checkpoints/``, :mod:`marl_irs.training.checkpoint`)."""
+
     every_batches: int = 50  #: periodic checkpoint interval in batches (0 = final only)
+    keep_last: int = 2  #: checkpoints kept; older ones are deleted after each successful save
 
     def validate(self, p: str) -> None:
-        check_number(f"{p}.every_batches", self.every_batches, lo=0, hi=1e9, integer=True)
+        _int(self, p, "every_batches", 0, 1e9)
+        _int(self, p, "keep_last", 1, 1e6)
 
 
 @dataclass(frozen=True)
@@ -146,7 +176,9 @@ class LoggerConfig:
 
     def validate(self, p: str) -> None:
         check_choice(f"{p}.backend", self.backend, LOGGERS)
+        _str(self, p, "project")
         check_choice(f"{p}.mode", self.mode, ("offline", "online", "disabled"))
+        _bool(self, p, "progress")
 
 
 @dataclass(frozen=True)
@@ -159,7 +191,7 @@ class EnvRuntimeConfig:
 
     def validate(self, p: str) -> None:
         check_choice(f"{p}.backend", self.backend, BACKENDS)
-        check_number(f"{p}.num_envs", self.num_envs, lo=1, hi=1_000_000, integer=True)
+        _int(self, p, "num_envs", 1, 1_000_000)
 
 
 @dataclass(frozen=True)
@@ -170,7 +202,9 @@ class TrainConfig:
     env_runtime: EnvRuntimeConfig = field(default_factory=EnvRuntimeConfig)  #: env.backend, ...
     seed: int = 0
     threads: int = 1  #: torch threads (0 = torch's default; 1 is fastest on 2 cores)
-    resume: str | None = None  #: run directory or checkpoint file to continue from
+    resume: str | None = None  #: run directory or checkpoint to continue from
+    resume_to_new_dir: bool = False  #: continue a resumed run in a new directory (else its own)
+    overwrite: bool = False  #: start in a directory holding another run's results (deletes them)
     stop_after_batches: int | None = None  #: stop early (tests: simulate a killed run)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
@@ -182,12 +216,18 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         self.env_runtime.validate("env")
-        check_number("seed", self.seed, lo=0, hi=2**62, integer=True)
-        check_number("threads", self.threads, lo=0, hi=1024, integer=True)
+        _int(self, "", "seed", 0, 2**62)
+        _int(self, "", "threads", 0, 1024)
         for name in ("network", "optim", "collector", "buffer", "eval", "checkpoint", "logger"):
             getattr(self, name).validate(name)
         if self.stop_after_batches is not None:
-            check_number("stop_after_batches", self.stop_after_batches, lo=1, hi=1e12, integer=True)
+            _int(self, "", "stop_after_batches", 1, 1e12)
+        if self.resume is not None and (not isinstance(self.resume, str) or not self.resume):
+            raise ConfigError(
+                f"resume = {self.resume!r} must be a run directory or checkpoint path (a string)"
+                " or null"
+            )
+        _bool(self, "", "resume_to_new_dir", "overwrite")
 
     @property
     def frames_per_batch(self) -> int:
@@ -232,8 +272,16 @@ _IGNORED = {"hydra", "preset"}
 _RUNTIME_KEYS = tuple(f.name for f in fields(EnvRuntimeConfig))  # the env node's front-end keys
 
 
+def _mapping(data: Any, name: str) -> dict:
+    if data is None:
+        return {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{name} = {data!r} must be a mapping of keys (a YAML section)")
+    return dict(data)
+
+
 def _section(cls: type, data: Any, name: str) -> Any:
-    data = dict(data or {})
+    data = _mapping(data, name)
     allowed = {f.name for f in fields(cls)}
     unknown = sorted(set(data) - allowed)
     if unknown:
@@ -255,8 +303,8 @@ def train_config_from_dict(data: Any) -> TrainConfig:
             data = OmegaConf.to_container(data, resolve=True)
     except ImportError:  # pragma: no cover
         pass
-    data = {k: v for k, v in dict(data).items() if k not in _IGNORED}
-    env_node = dict(data.pop("env", {}) or {})
+    data = {k: v for k, v in _mapping(data, "the training config").items() if k not in _IGNORED}
+    env_node = _mapping(data.pop("env", None), "env")
     runtime = {k: env_node.pop(k) for k in _RUNTIME_KEYS if k in env_node}
     kwargs: dict[str, Any] = {
         "env": env_config_from_dict(env_node, "env"),

@@ -19,22 +19,36 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from marl_irs.training.rundir import register_resolvers
+
 log = logging.getLogger(__name__)
 
 #: ``configs/`` of the checkout: ``sac.yaml`` and its groups
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's job log format
 
+# configs/sac.yaml's hydra.run.dir / output_subdir resolvers, in every process that imports the
+# training's entry points (train/sac.py, and the workers of a Hydra launcher, which unpickle
+# train_composed before Hydra resolves those keys)
+register_resolvers()
+
 
 def train_composed(raw: Any, run_dir: Path) -> dict:
     """One training run of the composed Hydra config ``raw`` (``configs/sac.yaml``) into
-    ``run_dir``; ``config.yaml`` is ``raw`` as YAML."""
+    ``run_dir``; ``config.yaml`` is ``raw`` as YAML.
+
+    ``resume=<run>`` continues in that run's directory (what ``hydra.run.dir`` resolves to in
+    ``train/sac.py``), whatever ``run_dir`` is, unless ``resume_to_new_dir=true``.
+    """
     from omegaconf import OmegaConf
 
+    from marl_irs.training.checkpoint import run_dir_of
     from marl_irs.training.config import train_config_from_dict
     from marl_irs.training.loop import train
 
     cfg = train_config_from_dict(raw)
+    if cfg.resume and not cfg.resume_to_new_dir:
+        run_dir = run_dir_of(cfg.resume)
     return train(cfg, Path(run_dir), yaml_text=OmegaConf.to_yaml(raw, resolve=True))
 
 
@@ -82,7 +96,10 @@ def train_runs(
 
     Each run is a fresh ``spawn`` process (``WANDB_MODE=offline``, ``OMP_NUM_THREADS=threads``
     unless ``threads`` is 0), so its result does not depend on what ran before in the caller.
-    A failed run raises :class:`RuntimeError` with the tail of its log.
+    A failed run raises :class:`RuntimeError` with the tail of its log. The callers decide
+    which runs to reuse (e.g. finished ones): a run directory given here is trained afresh,
+    ``overwrite=true`` deleting what an earlier, unfinished attempt left in it (unless the
+    overrides set ``overwrite`` themselves).
     """
     env = {"WANDB_MODE": "offline", "PYTHONUNBUFFERED": "1"}
     if threads:
@@ -93,7 +110,10 @@ def train_runs(
         futures = []
         for d, overrides in runs:
             Path(d).parent.mkdir(parents=True, exist_ok=True)
-            futures.append((Path(d), pool.submit(_train_worker, str(d), list(overrides))))
+            ov = list(overrides)
+            if not any(o.lstrip("+~").startswith("overwrite=") for o in ov):
+                ov = ["overwrite=true", *ov]
+            futures.append((Path(d), pool.submit(_train_worker, str(d), ov)))
         t0 = time.perf_counter()
         out = []
         for d, fut in futures:
