@@ -33,7 +33,9 @@ class Assignment:
         train_of: ``[N]`` / ``[B, N]`` int64, the train each element serves (``i[n, m]`` of
             eq. 9 is ``train_of[n] == m``).
         objective: min over trains of the served weight (``Z`` of eq. 9), float, ``[]``/``[B]``.
-        bound: a valid upper bound on the optimum ``Z*`` for the weights given, ``[]``/``[B]``.
+        bound: a valid upper bound on the optimum ``Z*`` for the weights given, ``[]``/``[B]``
+            (NaN for the fixed schemes ``equal``/``random``, which compute none; never inf:
+            :func:`solve` refuses weights whose sums would overflow).
         optimal: proven optimal (``objective >= bound (1 - OPT_RTOL)``), bool ``[]``/``[B]``.
         wall_time_s: solver wall time in seconds (whole batch).
         method: the method used.
