@@ -6,7 +6,9 @@ share one (cooperative) reward. Observations are float32 vectors (layout:
 critics. Every agent's ``infos`` hold the per-train rates ``"rates"`` ``[M]`` and
 ``"min_rate"`` ``R̄(k)`` (bit/s, float32) and ``"elements_per_train"`` ``[M]`` (how many of
 that UAV's elements serve each train). When the episode ends (termination or truncation)
-``agents`` is emptied.
+``agents`` is emptied, and ``step`` raises until ``reset``. Input is checked as PettingZoo's own
+environments do: ``step`` takes a dict with one action (3 real numbers) for every agent, and
+names the missing or unknown agent or the bad action; seeds are non-negative integers.
 """
 
 from __future__ import annotations
