@@ -137,6 +137,19 @@ def test_pettingzoo_backend_and_wandb_offline(tmp_path: Path) -> None:
     assert list((d / "wandb").glob("offline-run-*")), "wandb offline run directory missing"
 
 
+def test_pettingzoo_backend_with_several_envs_checkpoints_and_resumes(tmp_path: Path) -> None:
+    """``env.backend=pettingzoo env.num_envs=4`` (a SerialEnv of wrapped ParallelEnvs; the
+    README's command crashed at its first checkpoint before) saves, stops and resumes to a
+    finished run."""
+    d = tmp_path / "pz4"
+    opts = ("env.backend=pettingzoo", "env.num_envs=4", "logger=none", "eval.every_batches=0")
+    part = run_train(d, *opts, "checkpoint.every_batches=1", "stop_after_batches=1")
+    assert not part["finished"] and part["batches"] == 1
+    assert (d / "checkpoints" / "last").is_file()
+    done = run_train(tmp_path / "unused", *opts, "checkpoint.every_batches=1", f"resume={d}")
+    assert done["finished"] and done["batches"] > 1 and done["frames"] >= part["frames"]
+
+
 def test_csv_logger_writes_scalars(tmp_path: Path) -> None:
     d = tmp_path / "csv"
     run_train(d, "logger=csv")
