@@ -13,7 +13,7 @@ from marl_irs.config import ConfigError
 from marl_irs.envs import IRSUAVBatchedEnv, IRSUAVParallelEnv
 
 pytest.importorskip("pettingzoo")
-from pettingzoo.test import parallel_api_test, parallel_seed_test  # noqa: E402
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test  # noqa: E402
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper  # noqa: E402
 from torchrl.envs.utils import check_env_specs, step_mdp  # noqa: E402
 
@@ -36,6 +36,33 @@ def test_parallel_api(kw):
     for _ in range(env.cfg.horizon):
         _, _, term, trunc, _ = env.step({a: env.action_space(a).sample() for a in env.agents})
     assert env.agents == [] and all(trunc.values()) and not any(term.values())
+
+
+def test_pettingzoo_factories_and_the_aec_api():
+    """The module-level factories of PettingZoo's convention: ``parallel_env`` (the
+    ParallelEnv), ``raw_env`` / ``env`` (its AEC version), which PettingZoo's AEC API test
+    accepts; an AEC cycle of all agents advances one slot."""
+    from pettingzoo import AECEnv
+
+    from marl_irs.envs import pettingzoo_env as P
+
+    kw = {"n_uav": 2, "channel": SMALL, "horizon": 12}
+    par = P.parallel_env(**kw)
+    assert isinstance(par, IRSUAVParallelEnv) and par.possible_agents == ["uav_0", "uav_1"]
+    aec = P.env(**kw)
+    assert isinstance(aec, AECEnv) and isinstance(P.raw_env(**kw), AECEnv)
+    api_test(aec, num_cycles=30)
+    aec.reset(seed=0)
+    sim = aec.unwrapped.sim
+    for agent in aec.agents[:]:
+        assert int(sim.t[0]) == 0
+        aec.step(aec.action_space(agent).sample())
+    assert int(sim.t[0]) == 1
+
+
+def test_batched_group_map_is_the_wrappers():
+    kw = {"n_uav": 3, "channel": SMALL}
+    assert IRSUAVBatchedEnv(2, **kw).group_map == _wrap(IRSUAVParallelEnv(**kw)).group_map
 
 
 @pytest.mark.parametrize("kw", [{}, {"n_uav": 3, "n_train": 8, "layout": "random"}])

@@ -18,12 +18,14 @@ from typing import Any
 import numpy as np
 import torch
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
 
 from marl_irs.config import EnvConfig, build_config
+from marl_irs.envs.keys import agent_names
 from marl_irs.sim import Simulator
 
-__all__ = ["IRSUAVParallelEnv"]
+__all__ = ["IRSUAVParallelEnv", "env", "parallel_env", "raw_env"]
 
 
 class IRSUAVParallelEnv(ParallelEnv):
@@ -66,7 +68,7 @@ class IRSUAVParallelEnv(ParallelEnv):
         self.cfg = build_config(config, n_uav=n_uav, n_train=n_train, **overrides)
         self.render_mode = render_mode
         self.sim = Simulator(self.cfg, 1, seed=seed, record_paths=True, executor=executor)
-        self.possible_agents = [f"uav_{i}" for i in range(self.cfg.n_uav)]
+        self.possible_agents = agent_names(self.cfg.n_uav)
         self.agents = list(self.possible_agents)
         self._obs_spaces = {
             a: spaces.Box(-np.inf, np.inf, (self.sim.obs_dim,), np.float32)
@@ -211,3 +213,23 @@ class IRSUAVParallelEnv(ParallelEnv):
 
             plt.close(self._figure)
             self._figure = None
+
+
+# ----------------------------------------------------------------------------------------
+# PettingZoo's module-level factories (the convention of its own environments)
+# ----------------------------------------------------------------------------------------
+def parallel_env(**kwargs: Any) -> IRSUAVParallelEnv:
+    """The ParallelEnv: ``IRSUAVParallelEnv(**kwargs)``."""
+    return IRSUAVParallelEnv(**kwargs)
+
+
+def raw_env(**kwargs: Any) -> AECEnv:
+    """The AEC version (agents act in turn; the slot advances when all have acted):
+    :func:`pettingzoo.utils.conversions.parallel_to_aec` of :func:`parallel_env`."""
+    return parallel_to_aec(parallel_env(**kwargs))
+
+
+def env(**kwargs: Any) -> AECEnv:
+    """The AEC environment, as PettingZoo's ``env()`` factories give it
+    (``parallel_to_aec`` already enforces the call order)."""
+    return raw_env(**kwargs)

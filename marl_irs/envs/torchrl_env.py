@@ -46,7 +46,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from marl_irs.config import EnvConfig, build_config, check_number
-from marl_irs.envs.keys import GROUP
+from marl_irs.envs.keys import GROUP, agent_names
 from marl_irs.sim import Simulator, StepOutput
 
 __all__ = ["IRSUAVBatchedEnv"]
@@ -96,6 +96,8 @@ class IRSUAVBatchedEnv(EnvBase):
             cfg, num_envs, device=device, dtype=dtype, seed=seed, record_paths=record_paths
         )
         self.n_agents = cfg.n_uav
+        #: TorchRL's multi-agent convention: group -> its agents (``PettingZooWrapper``'s map)
+        self.group_map = {GROUP: agent_names(cfg.n_uav)}
         self.horizon = cfg.horizon
         self._make_specs()
 
