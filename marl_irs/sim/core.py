@@ -66,7 +66,17 @@ from marl_irs.sim.slot import (
 __all__ = ["EXECUTORS", "Simulator"]
 
 _STEP_FIELDS = tuple(f.name for f in dataclasses.fields(StepOutput))
+
+
+def _as_tensor(x: Tensor | np.ndarray) -> Tensor:
+    """A tensor as it is; a numpy array of the one-environment step as a tensor sharing its
+    memory."""
+    return x if isinstance(x, Tensor) else torch.from_numpy(x)
+
+
 _TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainState))
+#: what the step reads of the state (:meth:`Simulator._state`)
+_STATE = ("bs", "uav", "trains", "_seg", "min_rate_bps", "scale_bps", "t", "done")
 
 #: how :class:`Simulator` runs a slot (its ``executor`` argument)
 EXECUTORS: tuple[str, ...] = ("auto", "torch", "numpy")
@@ -206,9 +216,7 @@ class Simulator(EpisodeStarts):
         """Advance every environment one slot with UAV actions ``[B, U, 3]`` (size-1 dimensions
         may be left out; any real values, clipped to ``[-1, 1]``, NaN = 0; else an error)."""
         out = self._step(action)
-        if self.single is None:
-            return out
-        return StepOutput(*(torch.from_numpy(getattr(out, f)) for f in _STEP_FIELDS))
+        return StepOutput(*(_as_tensor(getattr(out, f)) for f in _STEP_FIELDS))
 
     def step_arrays(self, action: Tensor | np.ndarray) -> StepArrays:
         """:meth:`step` for ``B = 1`` with numpy outputs and no batch dimension (what the
@@ -239,16 +247,7 @@ class Simulator(EpisodeStarts):
         tensors themselves, or numpy views of them (which share their memory; kept between
         steps, rebuilt after a reset)."""
         if self.single is None:
-            return (
-                self.bs,
-                self.uav,
-                self.trains,
-                self._seg,
-                self.min_rate_bps,
-                self.scale_bps,
-                self.t,
-                self.done,
-            )
+            return tuple(getattr(self, name) for name in _STATE)
         if self._views is None:
             tr = self.trains
             trains = TrainState(*(getattr(tr, f).numpy() for f in _TRAIN_FIELDS))
@@ -285,12 +284,12 @@ class Simulator(EpisodeStarts):
             new, _, left = move_uavs(uav, action, *band)
         else:  # the torch slot follows: the torch rounding of the positions, as in a batch
             new, _, left = (x.numpy() for x in move_uavs(self.uav, torch.from_numpy(action), *band))
-        if u > 1 and ucfg.separation != "none":
-            nt = torch.from_numpy(new) if self.single is not None else new
+        if u > 1 and ucfg.separation != "none":  # torch functions, on either namespace's arrays
+            nt = _as_tensor(new)
             if ucfg.separation == "hard":
                 nt = hard_separation(self.uav, nt, ucfg.min_separation_m)
             n_viol = count_violations(nt, ucfg.min_separation_m)
-            new, n_viol = (nt.numpy(), n_viol.numpy()) if self.single is not None else (nt, n_viol)
+            new, n_viol = (x if self.single is None else x.numpy() for x in (nt, n_viol))
         else:
             n_viol = xp.zeros_like(t)
         # 3-5. channel, assignment, rates
@@ -306,24 +305,21 @@ class Simulator(EpisodeStarts):
         truncated = (t >= self.horizon) & ~terminated
         done = done | terminated | truncated
         obs = observation(xp, self._frame_xp, new, bs, tpos, tvel, t, min_rate, scale)
-        if self.single is None:
-            self.trains, self.uav, self._tpos, self._tvel = trains, new, tpos, tvel
-            self.t, self.done, self.rates_bps, self.min_rate_bps = t, done, rates, min_rate
-            self.train_of, self._counts = train_of, counts
-            path, ar = (self.path, self._arange) if self.record_paths else (None, None)
-        else:  # the numpy results become the state tensors (shared memory, no copy)
-            tr = self.trains
-            s_m = torch.from_numpy(trains.s_m)
-            self.trains = TrainState(tr.vertices, tr.cum_len, tr.track_of, s_m, tr.v_mps)
-            self.uav, self._tpos, self._tvel, self.t, self.done = (
-                torch.from_numpy(x) for x in (new, tpos, tvel, t, done)
-            )
-            self.rates_bps, self.min_rate_bps, self.train_of = (
-                torch.from_numpy(x) for x in (rates, min_rate, train_of)
-            )
+        # the new state (numpy results become tensors sharing their memory, no copy)
+        tr = self.trains
+        s_m = _as_tensor(trains.s_m)
+        self.trains = TrainState(tr.vertices, tr.cum_len, tr.track_of, s_m, tr.v_mps)
+        self.uav, self._tpos, self._tvel, self.t, self.done = (
+            _as_tensor(x) for x in (new, tpos, tvel, t, done)
+        )
+        self.rates_bps, self.min_rate_bps, self.train_of = (
+            _as_tensor(x) for x in (rates, min_rate, train_of)
+        )
+        self._counts = counts
+        if self.single is not None:
             self._views = (bs, new, trains, seg, min_rate, scale, t, done)
-            path, ar = (self.path.numpy(), 0) if self.record_paths else (None, None)
-        if path is not None:
+        if self.record_paths:
+            path, ar = (self.path, self._arange) if self.single is None else (self.path.numpy(), 0)
             path[ar, xp.minimum(t, self.horizon)] = new
         return StepOutput(
             obs=obs,
@@ -346,7 +342,7 @@ class Simulator(EpisodeStarts):
         if self.single is not None:
             tpos, tvel = tpos.numpy(), tvel.numpy()
         obs = observation(self._xp, self._frame_xp, uav, bs, tpos, tvel, t, min_rate, scale)
-        return obs if self.single is None else torch.from_numpy(obs)
+        return _as_tensor(obs)
 
     def global_state(self) -> Tensor:
         """``[B, state_dim]``: all UAVs (3U), BS, trains, velocities, t/horizon,
