@@ -7,7 +7,7 @@ against the DP oracle, for ``env.n_uav=1`` and several seeds (issue 5).
 
 Each seed is a `train/sac.py` training with `logger=csv` (run in a worker process by
 `marl_irs.training.launch.train_runs`); the evaluation curve comes from its CSV logs
-(`eval/policy/paper/sum_min_rate_bps` against `eval/wall_s`). Writes
+(`eval/paper/policy/sum_min_rate_bps` against `eval/wall_s`). Writes
 `docs/figures/learning_curve.png` and `docs/results_learning.md` (table + the command).
 """
 
@@ -52,11 +52,11 @@ def train_seeds(
 
 
 def curves(run: Path) -> dict[str, np.ndarray]:
-    frames, policy = read_scalar(run, "eval/policy/paper/sum_min_rate_bps")
+    frames, policy = read_scalar(run, "eval/paper/policy/sum_min_rate_bps")
     _, wall = read_scalar(run, "eval/wall_s")
-    _, oracle = read_scalar(run, "eval/oracle/paper/sum_min_rate_bps")
-    _, static = read_scalar(run, "eval/static/paper/sum_min_rate_bps")
-    _, rnd = read_scalar(run, "eval/random/paper/sum_min_rate_bps")
+    _, oracle = read_scalar(run, "eval/paper/oracle/sum_min_rate_bps")
+    _, static = read_scalar(run, "eval/paper/static/sum_min_rate_bps")
+    _, rnd = read_scalar(run, "eval/paper/random/sum_min_rate_bps")
     return {
         "frames": frames,
         "wall_s": wall,
@@ -140,7 +140,7 @@ def main() -> None:
     ]
     for s, f, t in zip(summaries, final, best_t):
         lines.append(
-            f"| {s['seed']} | {s['eval']['eval/policy/paper/sum_min_rate_bps']:.4g} | {f:.3f} | "
+            f"| {s['seed']} | {s['eval']['eval/paper/policy/sum_min_rate_bps']:.4g} | {f:.3f} | "
             f"{'not reached' if t is None else f'{t:.1f}'} | {s['frames']} | "
             f"{s['wall_time_s'] / 60:.1f} |"
         )

@@ -73,7 +73,7 @@ def test_batched_run_writes_summary_and_checkpoints(batched_run: Path) -> None:
     assert summary["updates"] > 0
     ev = summary["eval"]
     for method in ("policy", "static", "random"):
-        v = ev[f"eval/{method}/sum_min_rate_bps"]
+        v = ev[f"eval/paper/{method}/sum_min_rate_bps"]
         assert v == v and v >= 0.0  # finite, non-negative
     assert (batched_run / "config.yaml").is_file() and (batched_run / "policy.pt").is_file()
     assert (batched_run / "checkpoints" / "final" / "manifest.json").is_file()

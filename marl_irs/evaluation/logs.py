@@ -1,7 +1,7 @@
 """Read the scalars a ``train/sac.py`` run logged with ``logger=csv``.
 
 torchrl's CSVLogger writes ``<run>/logs/<exp>/scalars/<name>.csv`` with rows ``step,value``
-(``<name>`` may contain ``/``, e.g. ``train/reward`` or ``eval/policy/paper/sum_min_rate_bps``).
+(``<name>`` may contain ``/``, e.g. ``train/reward`` or ``eval/paper/policy/sum_min_rate_bps``).
 """
 
 from __future__ import annotations

@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 
 #: fig. 7's curves: name -> the CSV scalar of the training runs
 CURVES = {
-    "conv": "eval/policy/paper/sum_min_rate_bps",
+    "conv": "eval/paper/policy/sum_min_rate_bps",
     "reward": "train/reward",
     "loss_actor": "train/loss_actor",
     "loss_qvalue": "train/loss_qvalue",

@@ -14,7 +14,7 @@ layout. Per point (:func:`run_point`):
   ``eval.assignment`` (``fast`` by default: ``exact`` CP-SAT on 800 x 16 instances would
   dominate the study's time);
 * training time to ``target_fraction`` of the best non-oracle controller: the first training
-  evaluation (eval/policy/paper/sum_min_rate_bps) at or above the target, converted to wall
+  evaluation (eval/paper/policy/sum_min_rate_bps) at or above the target, converted to wall
   time as ``wall_time_s * frames / total_frames`` (the run's average rate; evaluations and
   start-up included).
 
@@ -170,7 +170,7 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
     frac = float(ev.get("target_fraction", 0.9))
     res["target_fraction"] = frac
     try:
-        steps, vals = read_scalar(run_dir, "eval/policy/paper/sum_min_rate_bps")
+        steps, vals = read_scalar(run_dir, "eval/paper/policy/sum_min_rate_bps")
         res["curve"] = [steps.tolist(), vals.tolist()]
         hit = [s for s, v in zip(steps, vals) if v >= frac * best]
         total = max(1, res["train_frames"])

@@ -35,7 +35,7 @@ from marl_irs.evaluation.stats import CI, mean_ci
 __all__ = ["DEFAULT_METRIC", "SweepRun", "find_runs", "group_runs", "sweep_report"]
 
 #: the training evaluation's value on the paper layout (bit/s)
-DEFAULT_METRIC = "eval/policy/paper/sum_min_rate_bps"
+DEFAULT_METRIC = "eval/paper/policy/sum_min_rate_bps"
 #: configuration keys that do not make a different experiment
 NOT_THE_EXPERIMENT = ("seed", "resume", "logger", "threads", "stop_after_batches", "checkpoint")
 

@@ -1,11 +1,16 @@
 """Evaluation during and after training: fixed held-out scenarios, deterministic actions.
 
-The held-out set is the paper scenario plus ``eval.random_scenarios`` random layouts drawn
-from ``eval.scenario_seed`` (never a training seed). Every episode runs the full horizon with
-the ``eval.assignment`` method (exact by default) and the ``minrate`` bookkeeping (no early
-termination), so ``sum_min_rate_bps`` is the paper's objective ``sum_k R̄(k)``. The learned
-policy is compared with the static (SU) and random controllers, and on the paper scenario with
-the DP oracle when ``eval.oracle`` is set and there is one UAV.
+Two scenario sets: the paper scenario (``paper``) and ``eval.random_scenarios`` random layouts
+drawn from ``eval.scenario_seed``, never a training seed (``heldout``). Every episode runs the
+full horizon with the ``eval.assignment`` method (exact by default) and the ``minrate``
+bookkeeping (no early termination), so ``sum_min_rate_bps`` is the paper's objective
+``sum_k R̄(k)``. The learned policy is compared with the static (SU) and random controllers,
+and on the paper scenario with the DP oracle when ``eval.oracle`` is set and there is one UAV.
+
+Metric names (docs/metrics.md): ``eval/<set>/<controller>/<quantity>`` with ``<set>`` one of
+``paper`` | ``heldout`` and ``<controller>`` one of ``policy`` | ``static`` | ``random`` |
+``oracle`` (paper only), plus the ratios ``eval/paper/oracle_fraction`` and
+``eval/paper/over_static`` (the learned policy over the oracle / the static controller).
 """
 
 from __future__ import annotations
@@ -34,6 +39,15 @@ from marl_irs.sim import Simulator
 from marl_irs.training.config import EvalConfig, TrainConfig
 
 log = logging.getLogger(__name__)
+
+#: scenario set -> its name in the metric names
+SETS = {"paper": "paper", "random": "heldout"}
+#: the learned policy's Σ_k R̄(k) on the paper scenario (bit/s)
+PAPER_METRIC = "eval/paper/policy/sum_min_rate_bps"
+#: the same, averaged over the held-out random layouts (bit/s)
+HELDOUT_METRIC = "eval/heldout/policy/sum_min_rate_bps"
+#: the learned policy's Σ_k R̄(k) over the oracle's, on the paper scenario
+ORACLE_FRACTION = "eval/paper/oracle_fraction"
 
 
 class PolicyController(Controller):
@@ -101,31 +115,33 @@ class Evaluator:
         }
 
     @staticmethod
-    def _summarise(prefix: str, runs: dict[str, RolloutResult]) -> dict[str, float]:
+    def _summarise(controller: str, runs: dict[str, RolloutResult]) -> dict[str, float]:
+        """``eval/<set>/<controller>/sum_min_rate_bps`` (mean over the set's scenarios) and
+        ``.../mean_min_rate_bps`` (the same per slot) for every scenario set of ``runs``."""
         m: dict[str, float] = {}
-        objective = torch.cat([r.objective for r in runs.values()])
-        m[f"{prefix}/sum_min_rate_bps"] = float(objective.mean())
-        m[f"{prefix}/mean_min_rate_bps"] = float(objective.mean()) / max(
-            1, next(iter(runs.values())).min_rate_bps.shape[0]
-        )
         for where, r in runs.items():
-            m[f"{prefix}/{where}/sum_min_rate_bps"] = float(r.objective.mean())
+            name = SETS[where]
+            value = float(r.objective.mean())
+            m[f"eval/{name}/{controller}/sum_min_rate_bps"] = value
+            m[f"eval/{name}/{controller}/mean_min_rate_bps"] = value / max(
+                1, r.min_rate_bps.shape[0]
+            )
         return m
 
     def run(self, actor: torch.nn.Module) -> tuple[dict[str, float], np.ndarray | None]:
-        """Metrics ``eval/<method>/...`` for the policy and the baselines, and a trajectory
-        figure."""
+        """Metrics ``eval/<set>/<controller>/...`` for the policy and the baselines, their
+        ratios on the paper scenario, and a trajectory figure."""
         runs = self.run_controller(PolicyController(actor))
-        metrics = self._summarise("eval/policy", runs)
+        metrics = self._summarise("policy", runs)
         for name, b in self.baselines.items():
-            metrics.update(self._summarise(f"eval/{name}", b))
-        pol = metrics["eval/policy/paper/sum_min_rate_bps"]
-        metrics["eval/policy/over_static"] = pol / max(
-            metrics["eval/static/paper/sum_min_rate_bps"], 1e-30
+            metrics.update(self._summarise(name, b))
+        pol = metrics[PAPER_METRIC]
+        metrics["eval/paper/over_static"] = pol / max(
+            metrics["eval/paper/static/sum_min_rate_bps"], 1e-30
         )
         if "oracle" in self.baselines:
-            metrics["eval/policy/oracle_fraction"] = pol / max(
-                metrics["eval/oracle/paper/sum_min_rate_bps"], 1e-30
+            metrics[ORACLE_FRACTION] = pol / max(
+                metrics["eval/paper/oracle/sum_min_rate_bps"], 1e-30
             )
         figure = None
         if self.cfg.eval.figure:

@@ -43,9 +43,17 @@ from marl_irs.training.envs import (
     set_env_rng_state,
 )
 from marl_irs.training.evaluation import Evaluator, save_figure
-from marl_irs.training.loggers import close_logger, log_image, log_metrics, make_logger
+from marl_irs.training.loggers import (
+    close_logger,
+    describe,
+    hydra_overrides,
+    log_image,
+    log_metrics,
+    make_logger,
+    run_identity,
+)
 from marl_irs.training.modules import make_actor, make_critic, make_loss, make_optimizer
-from marl_irs.training.progress import Progress
+from marl_irs.training.progress import Progress, eval_postfix
 from marl_irs.training.safe_io import NonFiniteError, check_finite, first_non_finite
 from marl_irs.training.signals import StopOnSignal
 
@@ -132,9 +140,14 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
 
     # ---------------------------------------------------------------- evaluation + logging
     evaluator = Evaluator(cfg)
-    logger = make_logger(cfg.logger, run_dir, run_dir.name, hparams=cfg.to_dict())
-    progress = Progress(cfg.collector.total_frames, counters["frames"], enabled=cfg.logger.progress)
+    identity = run_identity(cfg, hydra_overrides())
+    logger = make_logger(cfg.logger, run_dir, run_dir.name, cfg.to_dict(), identity)
+    where_to = describe(logger, run_dir)  # run dir, logger, wandb mode, path, sync command
+    log.info("%s", where_to)
+    end_frames = counters["frames"] + remaining  # what the run will have collected at its end
+    progress = Progress(end_frames, counters["frames"], enabled=cfg.logger.progress)
     last_eval: dict[str, float] = {}
+    evaluated_at = -1  # the batch of the newest evaluation
 
     def evaluate() -> dict[str, float]:
         metrics, figure = evaluator.run(actor)
@@ -228,14 +241,14 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
 
                 b = counters["batches"]
                 if cfg.eval.every_batches and b % cfg.eval.every_batches == 0:
-                    last_eval = evaluate()
+                    last_eval, evaluated_at = evaluate(), b
                 if cfg.checkpoint.every_batches and b % cfg.checkpoint.every_batches == 0:
                     save(f"step_{b:06d}")
                     saved_at = b
                 progress.update(
                     counters["frames"],
                     train_metrics["train/frames_per_s"],
-                    last_eval.get("eval/policy/sum_min_rate_bps"),
+                    last_eval,
                 )
                 batches_this_process += 1
                 if stop.signum is not None:
@@ -259,7 +272,9 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
         tag = "final" if finished else f"step_{counters['batches']:06d}"
         if finished or saved_at != counters["batches"]:  # the state at this batch boundary
             save(tag)
-        final = last_eval if interrupted else evaluate()  # pre-empted: no time to evaluate
+        # pre-empted: no time to evaluate; evaluated at this batch already: the same numbers
+        done = interrupted or evaluated_at == counters["batches"]
+        final = last_eval if done else evaluate()
     summary: dict[str, Any] = {
         "finished": finished,
         "frames": counters["frames"],
@@ -277,7 +292,7 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
     if resumes:
         summary["resumes"] = resumes
     rundir.write_text_atomic(run_dir / "summary.json", json.dumps(summary, indent=1))
-    close_logger(logger)
+    close_logger(logger, run_dir)
     if interrupted:
         log.warning(
             "interrupted by %s at %d frames: checkpoint %s saved; continue with resume=%s",
@@ -286,9 +301,17 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
             tag,
             run_dir,
         )
-    rates = {k: v for k, v in final.items() if k.endswith("sum_min_rate_bps")}
-    log.info("done: %s", json.dumps(rates))
+    log.info("done: %s", done_line(final))
+    log.info("%s", where_to)
     return summary
+
+
+def done_line(final: dict[str, float]) -> str:
+    """The final log line's evaluation: the progress bar's values (docs/metrics.md), then every
+    Σ_k R̄(k) in bit/s."""
+    shown = " ".join(f"{k}={v}" for k, v in eval_postfix(final).items())
+    rates = {k: round(v, 4) for k, v in final.items() if k.endswith("sum_min_rate_bps")}
+    return f"{shown} {json.dumps(rates)}"
 
 
 def _check_resume(cfg: TrainConfig, run_dir: Path) -> tuple[dict, Path, list]:
