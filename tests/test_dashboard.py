@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 
 from marl_irs.training import loop
-from marl_irs.training.config import train_config_from_dict
+from marl_irs.training.config import LoggerConfig, train_config_from_dict
 from marl_irs.training.launch import compose_train_config
-from marl_irs.training.loggers import run_identity
+from marl_irs.training.loggers import describe, make_logger, run_identity
 from marl_irs.training.progress import Progress, eval_postfix
 
 pb = pytest.importorskip("wandb.proto.wandb_internal_pb2")
@@ -54,6 +54,13 @@ def test_run_identity_names_groups_and_tags() -> None:
     assert run_identity(other, ["env.n_uav=3", "seed=1"])["group"] != ident["group"]
     # no overrides given: the values that differ from the defaults
     assert run_identity(cfg)["name"] == "n_uav=2-seed=1"
+
+
+def test_describe_says_where_the_files_go(tmp_path: Path) -> None:
+    csv = make_logger(LoggerConfig(backend="csv"), tmp_path, "exp")
+    assert describe(csv, tmp_path) == f"run directory {tmp_path}; CSVLogger in {tmp_path}/logs/exp"
+    none = describe(make_logger(LoggerConfig(backend="none"), tmp_path, "exp"), tmp_path)
+    assert none.startswith(f"run directory {tmp_path}; no logger")
 
 
 def test_progress_postfix_and_log_redirect(monkeypatch) -> None:

@@ -177,7 +177,8 @@ def describe(logger: Any | None, run_dir: Path) -> str:
     if logger is None:
         return f"{where}; no logger (summary.json and checkpoints only)"
     if kind != "WandbLogger":
-        return f"{where}; {kind} in {getattr(logger, 'log_dir', run_dir)}"
+        files = getattr(getattr(logger, "experiment", None), "log_dir", None)
+        return f"{where}; {kind} in {files or getattr(logger, 'log_dir', run_dir)}"
     run = logger.experiment
     mode = os.environ.get("WANDB_MODE", "online")
     if getattr(run, "disabled", False) or mode == "disabled":
