@@ -1,6 +1,9 @@
 # Multi-agent SAC on the UAV-IRS environment: `python train/sac.py [overrides]`.
 # Validated into marl_irs.training.config.TrainConfig (unknown keys and bad values fail fast).
 defaults:
+  # every scenario key at its default first (configs/env/paper.yaml = marl_irs.config.EnvConfig()),
+  # so that --cfg job and the run's config.yaml show the whole scenario whichever env is chosen
+  - env/paper@env
   - env: paper            # scenario group: paper | random | multi | realistic (configs/env/)
   - logger: wandb         # wandb (offline) | csv | tensorboard | none (configs/logger/)
   - _self_
@@ -31,9 +34,9 @@ network:
   centralised_critic: true  # each UAV's Q sees every UAV's observation and action (CTDE)
 
 optim:
-  lr_actor: 3.0e-4
-  lr_critic: 3.0e-4
-  lr_alpha: 3.0e-3        # temperature adapts fast enough to keep exploring
+  lr_actor: 3.0e-4        # actor (policy) Adam learning rate
+  lr_critic: 3.0e-4       # critics' Adam learning rate
+  lr_alpha: 3.0e-3        # entropy-temperature Adam learning rate; the temperature adapts fast enough to keep exploring
   gamma: 0.99             # discount
   tau: 0.005              # SoftUpdate rate of the target critics
   alpha_init: 1.0         # initial entropy temperature (tuned automatically, target entropy -3 per UAV)
@@ -79,3 +82,7 @@ hydra:
   output_subdir: ${marl_irs_output_subdir:${resume},${resume_to_new_dir}}
   job:
     chdir: false
+  help:
+    # --help: every option with its description (marl_irs.training.cli_help: the comments of
+    # this file and of its groups' files) and the config groups
+    template: ${marl_irs_help:}

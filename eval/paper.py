@@ -7,7 +7,7 @@
     python eval/paper.py preset=quick                    # <= 5 min: tiny training, short horizon
     python eval/paper.py seeds=3 scenario.seeds=3 beyond.enabled=false
 
-Options: configs/eval/paper.yaml. Writes into the Hydra run directory (outputs/paper/<date>/<time>):
+Options: eval/configs/paper.yaml. Writes into the Hydra run directory (outputs/paper/<date>/<time>):
 figures/, paper_eval.json (all per-slot data), marl_eval.json, results_paper.md, wandb/ (offline);
 with publish=true (default) also docs/figures/paper_*.png and docs/results_paper.md.
 Library code: marl_irs.evaluation.paper.
@@ -30,7 +30,7 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 log = logging.getLogger("eval.paper")
 
 
-@hydra.main(config_path="../configs/eval", config_name="paper", version_base="1.3")
+@hydra.main(config_path="configs", config_name="paper", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     from marl_irs.evaluation.paper import run
 

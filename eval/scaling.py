@@ -10,7 +10,7 @@
 Per point: env-steps/s, assignment time (exact, fast), a SAC training run, Σ_k R̄(k) of the learned
 policy and the controllers, training time to a fraction of the best controller (point.json).
 The multirun's end aggregates the points into scaling.md / scaling.json / scaling_study.png
-(configs/eval/scaling.yaml). Library code: marl_irs.evaluation.scaling.
+(eval/configs/scaling.yaml). Library code: marl_irs.evaluation.scaling.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 log = logging.getLogger("eval.scaling")
 
 
-@hydra.main(config_path="../configs/eval", config_name="scaling", version_base="1.3")
+@hydra.main(config_path="configs", config_name="scaling", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     from marl_irs.evaluation.scaling import run_point
     from marl_irs.evaluation.scaling_report import aggregate

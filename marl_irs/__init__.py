@@ -6,7 +6,6 @@ Parameters (:mod:`marl_irs.config`), physics (:mod:`marl_irs.geometry`,
 TorchRL front-ends (:mod:`marl_irs.envs`), controllers and SAC training helpers.
 """
 
-from marl_irs.channel import element_weights
 from marl_irs.config import (
     ChannelParams,
     ConfigError,
@@ -14,6 +13,15 @@ from marl_irs.config import (
     env_config_from_dict,
     paper_config,
 )
+
+
+def __getattr__(name: str):  # noqa: ANN202 - element_weights (torch) only when asked for
+    if name == "element_weights":
+        from marl_irs.channel import element_weights
+
+        return element_weights
+    raise AttributeError(f"module 'marl_irs' has no attribute {name!r}")
+
 
 __version__ = "0.1.0"
 __all__ = [

@@ -57,7 +57,7 @@ def _timed(timings: dict[str, float], name: str, t0: float) -> None:
 
 
 def run(opts: Mapping, out: Path, command: str) -> dict:
-    """Run the whole evaluation with options ``opts`` (configs/eval/paper.yaml) into ``out``."""
+    """Run the whole evaluation with options ``opts`` (eval/configs/paper.yaml) into ``out``."""
     t_start = time.perf_counter()
     out = Path(out)
     fig_dir = out / "figures"

@@ -195,7 +195,7 @@ except ImportError:  # pragma: no cover - hydra-core is a dependency
 
 
 class AggregateCallback(Callback):  # type: ignore[misc]
-    """``hydra.callbacks`` entry of configs/eval/scaling.yaml: runs :func:`aggregate` on the sweep
+    """``hydra.callbacks`` entry of eval/configs/scaling.yaml: runs :func:`aggregate` on the sweep
     directory at the end of a multirun (locally, or in the submitit launcher's process)."""
 
     def on_multirun_end(self, config, **kwargs) -> None:  # noqa: ANN001

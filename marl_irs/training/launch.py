@@ -27,10 +27,33 @@ log = logging.getLogger(__name__)
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's job log format
 
-# configs/sac.yaml's hydra.run.dir / output_subdir resolvers, in every process that imports the
-# training's entry points (train/sac.py, and the workers of a Hydra launcher, which unpickle
-# train_composed before Hydra resolves those keys)
+
+
+def help_template(*, _root_: Any) -> str:
+    """``hydra.help.template`` of ``configs/sac.yaml`` (the ``marl_irs_help`` resolver): every
+    option of the composed config ``_root_`` with its description
+    (:func:`marl_irs.training.cli_help.help_text`)."""
+    from omegaconf import OmegaConf
+
+    from marl_irs.training.cli_help import help_text
+
+    return help_text(OmegaConf.to_container(_root_, resolve=False), CONFIG_DIR)
+
+
+def register_help_resolver() -> None:
+    """Register ``marl_irs_help`` (:func:`help_template`) with OmegaConf (once)."""
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver("marl_irs_help"):
+        OmegaConf.register_new_resolver("marl_irs_help", help_template)
+
+
+# configs/sac.yaml's hydra.run.dir / output_subdir / help resolvers, in every process that
+# imports the training's entry points (train/sac.py, and the workers of a Hydra launcher, which
+# unpickle train_composed before Hydra resolves those keys). Importing this module imports
+# neither torch nor the training code (`train/sac.py --help` stays fast).
 register_resolvers()
+register_help_resolver()
 
 
 def train_composed(raw: Any, run_dir: Path) -> dict:

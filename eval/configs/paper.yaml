@@ -2,7 +2,7 @@
 # Every key is read by marl_irs.evaluation.paper (unknown keys fail: Hydra struct mode).
 defaults:
   - _self_
-  - preset: null        # quick: tiny training + short horizon, <= 5 min (tests)  (configs/eval/preset/)
+  - preset: null        # quick: tiny training + short horizon, <= 5 min (tests)  (eval/configs/preset/)
 
 policy: null            # run directory of train/sac.py, a list 'policy=[a,b]', or latest (newest run under outputs/, e.g. after `make train`); null = train `seeds` first
 seeds: 5                # training seeds 0..seeds-1 when no policy is given

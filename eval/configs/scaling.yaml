@@ -5,7 +5,7 @@
 #   python eval/scaling.py aggregate=multirun/scaling/<date>/<time> publish=true   # (re)aggregate a sweep
 defaults:
   - _self_
-  - preset: null          # small (configs/eval/preset/small.yaml)
+  - preset: null          # small (eval/configs/preset/small.yaml)
 
 point:                    # one sweep point (the multirun sweeps these keys)
   n_uav: 1
