@@ -1,6 +1,7 @@
 # Two commands on a fresh machine: `make test` and `make train`.
 # Both create .venv if missing, install torch 2.13.0 (the CPU build on this machine) first and
-# then the project with its dev extra; re-running them is quick (a stamp file records the set-up).
+# then the project with its dev and ray extras (ray: hydra/launcher=ray, ~20 s to install, its
+# test ~20 s); re-running them is quick (a stamp file records the set-up).
 PY      ?= python3
 VENV    ?= .venv
 BIN     := $(VENV)/bin
@@ -16,7 +17,7 @@ $(BIN)/python:
 
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install -q "$(TORCH)"
-	$(BIN)/python -m pip install -q -e ".[dev]"
+	$(BIN)/python -m pip install -q -e ".[dev,ray]"
 	touch $(STAMP)
 
 setup: $(STAMP)

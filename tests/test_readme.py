@@ -9,6 +9,7 @@ extra)."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import re
 import shlex
@@ -16,6 +17,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -28,6 +31,8 @@ SKIPPED = {
     " which runs below with the tiny budget",
     "hydra/launcher=submitit_slurm": "needs a SLURM cluster",
     "hydra.launcher.ray.init.address=": "needs a running Ray cluster",
+    "+hydra.launcher.ray.init.num_cpus=": "runs in test_ray_launcher_sweeps_on_a_local_instance"
+    " (skipped there, with the reason, when the ray extra is not installed)",
 }
 #: appended to every train/sac.py command: a run of seconds (``logger=none`` unless it sets one)
 TRAIN_BUDGET = [
@@ -99,10 +104,6 @@ def test_readme_commands_run_with_a_tiny_budget(tmp_path: Path) -> None:
     t0 = time.perf_counter()
     for k, cmd in enumerate(readme_commands()):
         why = skip_reason(cmd)
-        if why is None and "hydra/launcher=ray" in cmd and not importlib.util.find_spec(
-            "hydra_plugins.hydra_ray_launcher"
-        ):
-            why = 'hydra-ray-launcher is not installed (pip install -e ".[ray]")'
         if why:
             skipped.append(f"{cmd}: {why}")
             continue
@@ -132,3 +133,22 @@ def test_readme_commands_run_with_a_tiny_budget(tmp_path: Path) -> None:
     print("\n".join([*ran, "skipped:", *skipped]))
     assert len(ran) >= 6, ran
 
+
+
+def test_ray_launcher_sweeps_on_a_local_instance(tmp_path: Path) -> None:
+    """README's local Ray sweep (two seeds, ``hydra/launcher=ray`` on a local Ray instance of
+    2 CPUs) with the tiny budget: both runs finish, each with its own seed."""
+    if importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is None:
+        pytest.skip('hydra-ray-launcher is not installed (the ray extra: pip install -e ".[ray]")')
+    (cmd,) = [c for c in readme_commands() if "+hydra.launcher.ray.init.num_cpus=" in c]
+    argv = budgeted(cmd, tmp_path, 0, {})
+    proc = subprocess.run(argv, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, f"{shlex.join(argv)}\n{log[-5000:]}"
+    assert "Ray Launcher is launching 2 jobs" in log and "Started a local Ray instance" in log
+    seeds = []
+    for run in sorted((tmp_path / "sweep0").iterdir()):
+        if run.is_dir() and (run / "summary.json").is_file():
+            assert json.loads((run / "summary.json").read_text())["finished"] is True
+            seeds.append(json.loads((run / "config.json").read_text())["seed"])
+    assert seeds == [0, 1], seeds
