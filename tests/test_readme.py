@@ -127,6 +127,9 @@ def test_readme_commands_run_with_a_tiny_budget(tmp_path: Path) -> None:
                 assert "has already finished" in proc.stdout + proc.stderr, f"{cmd}: not resumed"
             else:
                 assert (tmp_path / f"run{k}" / "summary.json").is_file(), f"{cmd}: no summary"
+                # config.yaml: the whole composed config, the scenario defaults included
+                saved = (tmp_path / f"run{k}" / "config.yaml").read_text()
+                assert "delta_bu: 2.6" in saved and "min_dist_m:" in saved, saved
                 # resume=outputs/<date>/<time>: the first run, whose overrides are the defaults
                 state.setdefault("run", tmp_path / f"run{k}")
     print(f"ran {len(ran)} README commands in {time.perf_counter() - t0:.0f} s:")
