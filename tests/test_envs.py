@@ -94,6 +94,18 @@ def test_keyword_overrides_and_spaces():
     assert sum(float(infos[a]["elements_per_train"].sum()) for a in env.possible_agents) == 3 * 16
 
 
+def test_train_labels_never_share_a_height_when_close():
+    """Label heights of the rendered frame: trains within the gap get distinct heights (the
+    paper's four trains meet and pass each other), trains far apart all go above."""
+    from marl_irs.envs.render import label_levels
+
+    close = label_levels(np.array([300.0, 301.0, 305.0, 299.0, 302.0]), 50.0)
+    assert len(set(close)) == 5
+    assert label_levels(np.array([0.0, 500.0, 1000.0]), 50.0) == [1.0, 1.0, 1.0]
+    pairs = label_levels(np.array([0.0, 10.0, 500.0, 505.0]), 50.0)
+    assert pairs[0] != pairs[1] and pairs[2] != pairs[3] and pairs[0] == pairs[2]
+
+
 def test_render_rgb_and_human():
     env = IRSUAVParallelEnv(render_mode="rgb_array", n_uav=2, channel=SMALL)
     env.reset(seed=0)

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
-__all__ = ["render_frame", "show_frame"]
+__all__ = ["label_levels", "render_frame", "show_frame"]
 
 _UAV_COLOURS = (
     "tab:blue",
@@ -27,6 +27,23 @@ _UAV_COLOURS = (
 
 def _c(u: int) -> str:
     return _UAV_COLOURS[u % len(_UAV_COLOURS)]
+
+
+#: label heights (in 3 % of the view's height) tried in turn: above, below, further out
+_LEVELS = (1.0, -2.0, 2.2, -3.2, 3.4, -4.4, 4.6, -5.6)
+
+
+def label_levels(x: np.ndarray, min_gap: float) -> list[float]:
+    """A label height (:data:`_LEVELS`) per train at horizontal positions ``x``, such that two
+    labels closer than ``min_gap`` in x never share a height (they would overlap); the trains
+    are placed left to right, each at the first height no near neighbour uses."""
+    out = [0.0] * len(x)
+    placed: list[int] = []
+    for m in np.argsort(x, kind="stable").tolist():
+        used = {out[j] for j in placed if abs(x[j] - x[m]) < min_gap}
+        out[m] = next((lv for lv in _LEVELS if lv not in used), _LEVELS[-1])
+        placed.append(m)
+    return out
 
 
 def render_frame(
@@ -76,6 +93,7 @@ def render_frame(
     for k in range(verts.shape[0]):
         ax.plot(verts[k, :, 0], verts[k, :, 1], color="0.35", lw=1.2, zorder=1)
     ax.plot(bs[0], bs[1], marker="^", ms=11, color="black", ls="none", label="BS", zorder=4)
+    levels = label_levels(np.clip(tpos[:, 0], *xlim), 0.08 * (xlim[1] - xlim[0]))
     for m in range(n_train):
         px, py = tpos[m, 0], tpos[m, 1]
         inside = xlim[0] <= px <= xlim[1] and ylim[0] <= py <= ylim[1]
@@ -100,7 +118,7 @@ def render_frame(
         )
         ax.text(
             cx,
-            cy + 0.03 * (ylim[1] - ylim[0]) * (1 if m % 2 == 0 else -2),
+            cy + 0.03 * (ylim[1] - ylim[0]) * levels[m],
             f"T{m}" + ("" if inside else f" ({px:.0f} m)"),
             fontsize=7,
             color="crimson",
