@@ -14,18 +14,24 @@ y in [0, 700], z in [50, 350], trains at x in [-2000, 3500], y in {0, -10}; 0.01
 additive rates) and i.i.d. uniform random weights; N in {16, ..., 10000}, M in {4, 16}.
 Also the batched ``fast`` throughput (instances/s) at N = 100, M = 4 and its gap to the optimum.
 
-Outputs: ``docs/figures/assignment_bench.csv`` (one row per instance and method),
-``docs/figures/assignment_fast.csv`` (throughput), ``docs/figures/assignment_time_vs_n.png``
-and a markdown summary on stdout (pasted into docs/results_assignment.md).
+Then, in the same run, the several-UAV section (``--multi`` alone; issue 13,
+``eval/bench_assignment_multi.py``): U UAVs x 100 or 1024 elements x M trains, ``exact``,
+``fast`` and plain CP-SAT side by side with the one-UAV reference row.
 
-    python eval/bench_assignment.py --quick     # < 1 min (GEKKO at N = 16 only)
-    python eval/bench_assignment.py             # full (~15-20 min on 2 cores)
+Outputs: ``docs/figures/assignment_bench.csv`` (one row per instance and method),
+``docs/figures/assignment_fast.csv`` (throughput), ``docs/figures/assignment_time_vs_n.png``,
+``docs/figures/assignment_multi.csv`` (several UAVs, one row per table row) and
+``assignment_multi_instances.csv`` (one row per instance and method; ``_quick`` suffixes for
+``--quick``) and a markdown summary on stdout (pasted into docs/results_assignment.md).
+
+    python eval/bench_assignment.py --quick     # a few minutes (GEKKO at N = 16 only)
+    python eval/bench_assignment.py             # full (~15-20 min on 2 cores, + the multi part)
+    python eval/bench_assignment.py --multi     # only the several-UAV section
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import os
 import platform
@@ -41,130 +47,23 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench_assignment_common import (  # noqa: E402, F401 (paper_weights: tests use it here)
+    BS,
+    cpsat_plain,
+    fmt_t,
+    gekko_apopt,
+    paper_positions,
+    paper_weights,
+    random_weights,
+    timed,
+    write_csv,
+)
+
 from marl_irs import assignment as A  # noqa: E402
 from marl_irs.channel import ChannelParams, element_weights  # noqa: E402
 
-BS = torch.tensor([550.0, 350.0, 0.0], dtype=torch.float64)
 NS = (16, 36, 64, 100, 400, 1600, 10000)
 MS = (4, 16)
-
-
-# ----------------------------------------------------------------------------------------
-# instances
-# ----------------------------------------------------------------------------------------
-def paper_positions(b: int, m: int, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    uav = torch.stack(
-        [
-            torch.rand(b, 1, generator=gen) * 1100,
-            torch.rand(b, 1, generator=gen) * 700,
-            50 + torch.rand(b, 1, generator=gen) * 300,
-        ],
-        -1,
-    ).double()
-    xs = -2000 + torch.rand(b, m, generator=gen) * 5500
-    ys = torch.where(torch.rand(b, m, generator=gen) < 0.5, 0.0, -10.0)
-    trains = torch.stack([xs, ys, torch.zeros(b, m)], -1).double()
-    return uav, trains
-
-
-def paper_weights(n: int, m: int, seed: int, model: str = "additive") -> np.ndarray:
-    nx = int(round(math.sqrt(n)))
-    assert nx * nx == n
-    uav, trains = paper_positions(1, m, torch.Generator().manual_seed(1000 * n + 10 * m + seed))
-    return element_weights(BS, uav[0], trains[0], ChannelParams(nx=nx, ny=nx), model).numpy()
-
-
-def random_weights(n: int, m: int, seed: int) -> np.ndarray:
-    return np.random.default_rng(7 * n + m + 100 * seed).random((n, m))
-
-
-# ----------------------------------------------------------------------------------------
-# reference solvers
-# ----------------------------------------------------------------------------------------
-def cpsat_plain(w: np.ndarray, time_limit_s: float) -> tuple[np.ndarray | None, float, float]:
-    """Plain per-element CP-SAT: booleans x[n, m], exactly one per element, Z <= sum_n W x.
-
-    Weights are scaled to integers ``W = floor(s w) + 1`` with ``s = 1e9 / Z_eq``, ``Z_eq =
-    N / sum_m 1/mean_n w[n, m]`` (the equal-weights LP value, so Z is ~1e9 and the rounding is
-    ~1e-7 relative); returns (assignment, float upper bound from CP-SAT's proven bound, wall time
-    including the model build).
-    """
-    from ortools.sat.python import cp_model
-
-    t0 = time.perf_counter()
-    n, m = w.shape
-    s = 1e9 / max(n / float((1.0 / np.maximum(w.mean(0), 1e-300)).sum()), 1e-300)
-    wi = (np.floor(w * s) + 1).astype(np.int64)
-    model = cp_model.CpModel()
-    x = [[model.new_bool_var("") for _ in range(m)] for _ in range(n)]
-    for row in x:
-        model.add_exactly_one(row)
-    z = model.new_int_var(0, int(wi.sum(0).min()), "Z")
-    for j in range(m):
-        model.add(
-            cp_model.LinearExpr.weighted_sum(
-                [x[i][j] for i in range(n)], [int(v) for v in wi[:, j]]
-            )
-            >= z
-        )
-    model.maximize(z)
-    solver = cp_model.CpSolver()
-    solver.parameters.max_time_in_seconds = time_limit_s
-    solver.parameters.num_workers = 2
-    st = solver.solve(model)
-    wall = time.perf_counter() - t0
-    if st not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
-        return None, math.inf, wall
-    t = np.array([[solver.value(v) for v in row] for row in x]).argmax(1)
-    return t, float(solver.best_objective_bound) / s, wall
-
-
-def gekko_apopt(w: np.ndarray, max_time_s: float) -> tuple[np.ndarray | None, float]:
-    """The paper's formulation in GEKKO with APOPT (local MINLP, ``remote=False``).
-
-    Weights are divided by the equal-weights LP value ``N / sum_m 1/mean_n w`` so that Z is of
-    order 1 (with ``w / max w`` APOPT stops at Z = 0). Returns (assignment, wall time); the
-    caller evaluates the assignment's true objective.
-    """
-    try:
-        from gekko import GEKKO
-    except ImportError:
-        return None, math.nan
-    n, m = w.shape
-    wn = w / (n / (1.0 / np.maximum(w.mean(0), 1e-300)).sum())
-    t0 = time.perf_counter()
-    g = GEKKO(remote=False)
-    g.options.SOLVER = 1  # APOPT
-    g.options.MAX_TIME = max_time_s
-    g.solver_options = ["minlp_maximum_iterations 10000", "minlp_gap_tol 1e-6"]
-    x = [[g.Var(value=0, lb=0, ub=1, integer=True) for j in range(m)] for _ in range(n)]
-    z = g.Var(value=0.0, lb=0.0)
-    for row in x:
-        g.Equation(sum(row) == 1)
-    for j in range(m):
-        g.Equation(z <= sum(float(wn[i, j]) * x[i][j] for i in range(n)))
-    g.Maximize(z)
-    try:
-        g.solve(disp=False)
-        t = np.array([[v.value[0] for v in row] for row in x]).argmax(1)
-    except Exception:
-        t = None
-    wall = time.perf_counter() - t0
-    g.cleanup()
-    return t, wall
-
-
-# ----------------------------------------------------------------------------------------
-def timed(fn, repeats: int):
-    """Median wall time over ``repeats`` calls (a single call when the first takes > 50 ms)."""
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-        if times[0] > 0.05:
-            break
-    return out, statistics.median(times)
 
 
 def run_instances(args, rows: list[dict]) -> None:
@@ -199,7 +98,7 @@ def bench_one(args, rows, kind, n, m, seed, w) -> None:
         r, dt = timed(lambda: A.solve(w, "fast"), rep)
         res["fast"] = (r.train_of, r.objective, r.bound, r.optimal, r.status, dt)
     if n * m <= (1600 if quick else 25600) and seed < 4:
-        t, ub, dt = cpsat_plain(w, 0.5 if quick else 5.0)
+        t, ub, dt, _ = cpsat_plain(w, 0.5 if quick else 5.0)
         obj = float(A.objective_of(w, t)) if t is not None else math.nan
         proven = t is not None and obj >= ub * (1 - 1e-6)
         res["cpsat_plain"] = (t, obj, ub, proven, "optimal" if proven else "limit", dt)
@@ -311,17 +210,6 @@ def fast_throughput(args, rows: list[dict]) -> None:
 
 
 # ----------------------------------------------------------------------------------------
-def write_csv(path: Path, rows: list[dict]) -> None:
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    with path.open("w", newline="") as f:
-        wr = csv.DictWriter(f, fieldnames=keys)
-        wr.writeheader()
-        for r in rows:
-            wr.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-
-
 def plot(path: Path, rows: list[dict]) -> None:
     import matplotlib
 
@@ -401,10 +289,6 @@ def summary(rows: list[dict], fast_rows: list[dict]) -> str:
     return "\n".join(out)
 
 
-def fmt_t(s: float) -> str:
-    return f"{s * 1e3:.2f} ms" if s < 1 else f"{s:.2f} s"
-
-
 def targets(rows: list[dict]) -> str:
     def med(kind, n, m, meth):
         v = [
@@ -446,28 +330,42 @@ def main() -> None:
     )
     ap.add_argument("--no-gekko", dest="gekko", action="store_false", help="skip GEKKO/APOPT")
     ap.add_argument("--out", default=str(ROOT / "docs" / "figures"), help="output folder")
+    ap.add_argument(
+        "--multi",
+        action="store_true",
+        help="only the several-UAV section (issue 13; the full and the quick run include it)",
+    )
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(2)
     t0 = time.perf_counter()
-    rows: list[dict] = []
-    run_instances(args, rows)
-    fast_rows: list[dict] = []
-    fast_throughput(args, fast_rows)
     tag = "_quick" if args.quick else ""
-    write_csv(out / f"assignment_bench{tag}.csv", rows)
-    write_csv(out / f"assignment_fast{tag}.csv", fast_rows)
-    plot(out / f"assignment_time_vs_n{tag}.png", rows)
+    rows: list[dict] = []
+    fast_rows: list[dict] = []
+    if not args.multi:
+        run_instances(args, rows)
+        fast_throughput(args, fast_rows)
+        write_csv(out / f"assignment_bench{tag}.csv", rows)
+        write_csv(out / f"assignment_fast{tag}.csv", fast_rows)
+        plot(out / f"assignment_time_vs_n{tag}.png", rows)
+    from bench_assignment_multi import multi_section
+
+    multi = multi_section(args.quick, out, tag)
     cpu = platform.processor() or platform.machine()
+    flags = ("--quick " if args.quick else "") + ("--multi " if args.multi else "")
     print(
-        f"# bench_assignment {'--quick ' if args.quick else ''}on {cpu}, "
+        f"# bench_assignment {flags}on {cpu}, "
         f"{os.cpu_count()} cores, torch {torch.__version__}, {time.strftime('%Y-%m-%d')}, "
         f"{time.perf_counter() - t0:.0f} s"
     )
-    print(summary(rows, fast_rows))
-    print()
-    print(targets(rows))
+    if not args.multi:
+        print(summary(rows, fast_rows))
+        print()
+        print(targets(rows))
+        print()
+    print("## Several UAVs (issue 13): paper-like weights, UAVs at independent random positions\n")
+    print(multi)
 
 
 if __name__ == "__main__":

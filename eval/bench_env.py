@@ -6,15 +6,18 @@ batched step into channel, assignment and the rest.
     python eval/bench_env.py --quick         # B <= 256, fewer cases
     python eval/bench_env.py --threads 1     # torch intra-op threads (default: torch's)
     python eval/bench_env.py --controllers   # only: the controllers on the paper scenario
+    python eval/bench_env.py --uavs-matrix   # only: the several-UAV rows (eval/bench_env_cases.py)
     python eval/bench_env.py --frame docs/figures/paper_scenario.png   # only: render a frame
 
-Prints a markdown table (and ``--json PATH`` writes the raw numbers). Random actions in
-``[-1, 1]^3``, the paper layout (``layout="paper"``, 40-slot episodes, auto-reset), default
-channel (exact per-element) unless the row says ``far_field``. ``executor`` is how the
-simulator ran the slot (``numpy``: the single-environment executor the ``B = 1`` front-ends use
-by default, :mod:`marl_irs.sim_np`; ``torch``: the batched core). Each case is timed in
-``WINDOWS`` windows; the table gives the median window and the best one.
-"""
+Prints markdown tables (and ``--json PATH`` writes the raw numbers); the last one, in every run
+but ``--controllers`` / ``--frame``, is the several-UAV matrix (issue 13: UAVs x trains in
+1 x 4, 2 x 4, 4 x 8, 8 x 16, ``fast``, 1 torch thread, ``B = 256`` and ``4096`` (``--quick``:
+256) and the ParallelEnv). Random actions in ``[-1, 1]^3``, the paper layout
+(``layout="paper"``, 40-slot episodes, auto-reset), default channel (exact per-element) unless
+the row says ``far_field``. ``executor`` is how the simulator ran the slot (``numpy``: the
+single-environment executor the ``B = 1`` front-ends use by default, :mod:`marl_irs.sim_np`;
+``torch``: the batched core). Each case is timed in ``WINDOWS`` windows; the table gives the
+median window and the best one."""
 
 from __future__ import annotations
 
@@ -43,13 +46,20 @@ warnings.simplefilter("ignore", AssignmentTimeLimitWarning)
 WINDOWS = 5
 
 
-def _timed(fn, min_s: float, max_steps: int, warmup: int = 2) -> tuple[float, int, float]:
+def _timed(
+    fn, min_s: float, max_steps: int, warmup: int = 2, max_s: float | None = None
+) -> tuple[float, int, float]:
     """Seconds per call of ``fn`` (after ``warmup`` calls): the median over ``WINDOWS`` windows
     of >= ``min_s / WINDOWS`` seconds each (or ``max_steps`` calls in all), the calls timed and
-    the best window's seconds per call."""
+    the best window's seconds per call. With ``max_s``, a slow case stops early: one warm-up
+    call when it took longer than ``max_s``, no further window once the windows took ``max_s``
+    in all (at least one window of one call)."""
     for _ in range(warmup):
+        t0 = time.perf_counter()
         fn()
-    per, total = [], 0
+        if max_s is not None and time.perf_counter() - t0 > max_s:
+            break
+    per, total, spent = [], 0, 0.0
     for _ in range(WINDOWS):
         n, t0 = 0, time.perf_counter()
         while total + n < max_steps and (n == 0 or time.perf_counter() - t0 < min_s / WINDOWS):
@@ -59,6 +69,9 @@ def _timed(fn, min_s: float, max_steps: int, warmup: int = 2) -> tuple[float, in
             break
         per.append((time.perf_counter() - t0) / n)
         total += n
+        spent += per[-1] * n
+        if max_s is not None and spent >= max_s:
+            break
     per.sort()
     return per[len(per) // 2], total, per[0]
 
@@ -77,19 +90,33 @@ def _torchrl_stepper(env, actions: torch.Tensor):
 
 
 def bench_batched(
-    b: int, n_uav: int, method: str, far_field: bool, min_s: float, max_steps: int
+    b: int,
+    n_uav: int,
+    method: str,
+    far_field: bool,
+    min_s: float,
+    max_steps: int,
+    n_train: int | None = None,
+    max_s: float | None = None,
 ) -> dict:
+    """The batched TorchRL env, ``B = b`` (``n_train=None``: the scenario's 4 trains)."""
     env = IRSUAVBatchedEnv(
-        b, n_uav=n_uav, assignment=method, channel={"far_field": far_field}, seed=0
+        b,
+        n_uav=n_uav,
+        n_train=n_train,
+        assignment=method,
+        channel={"far_field": far_field},
+        seed=0,
     )
     g = torch.Generator().manual_seed(0)
     acts = torch.rand(8, b, n_uav, 3, generator=g) * 2 - 1
     step = _torchrl_stepper(env, acts)
-    dt, n, best = _timed(step, min_s, max_steps, warmup=1 if method == "exact" else 2)
+    dt, n, best = _timed(step, min_s, max_steps, 1 if method == "exact" else 2, max_s)
     return {
         "front_end": "IRSUAVBatchedEnv",
         "B": b,
         "U": n_uav,
+        "M": env.cfg.n_train,
         "assignment": method,
         "far_field": far_field,
         "executor": env.sim.executor,
@@ -108,9 +135,17 @@ def bench_parallel(
     max_steps: int,
     far_field: bool = False,
     executor: str = "auto",
+    n_train: int | None = None,
+    max_s: float | None = None,
 ) -> dict:
+    """The PettingZoo ParallelEnv, raw loop or ``wrapped`` in TorchRL's ``PettingZooWrapper``."""
     env = IRSUAVParallelEnv(
-        n_uav=n_uav, assignment=method, seed=0, executor=executor, channel={"far_field": far_field}
+        n_uav=n_uav,
+        n_train=n_train,
+        assignment=method,
+        seed=0,
+        executor=executor,
+        channel={"far_field": far_field},
     )
     rng = np.random.default_rng(0)
     acts = rng.uniform(-1, 1, (8, n_uav, 3)).astype(np.float32)
@@ -131,13 +166,14 @@ def bench_parallel(
             if not env.agents:
                 env.reset()
 
-    dt, n, best = _timed(step, min_s, max_steps, warmup=1 if method == "exact" else 5)
+    dt, n, best = _timed(step, min_s, max_steps, 1 if method == "exact" else 5, max_s)
     return {
         "front_end": "PettingZooWrapper(IRSUAVParallelEnv)"
         if wrapped
         else "IRSUAVParallelEnv (raw loop)",
         "B": 1,
         "U": n_uav,
+        "M": env.cfg.n_train,
         "assignment": method,
         "far_field": far_field,
         "executor": env.sim.executor,
@@ -232,6 +268,29 @@ def render_paper_frame(path: str, slots: int = 16) -> None:
     plt.imsave(path, env.render())
 
 
+def one_and_four_uavs(sizes: tuple[int, ...], min_s: float) -> tuple[list[dict], list[dict]]:
+    """The main table's rows (1 and 4 UAVs, 4 trains, ``fast`` and ``exact``, both channels,
+    every front-end) and the breakdown of the one-UAV step."""
+    rows = []
+    for u in (1, 4):
+        for method in ("fast", "exact"):
+            for b in sizes:
+                if method == "exact" and (b > 256 or (u == 4 and b > 1)):
+                    continue  # CP-SAT per instance: seconds per step (see the notes)
+                rows.append(
+                    bench_batched(b, u, method, False, min_s, 10**6 if method == "fast" else 3)
+                )
+            cap = 10**6 if method == "fast" else 20
+            rows.append(bench_parallel(u, method, False, min_s, cap))
+            if method == "fast" and u == 1:  # the same loop on the torch core, for the ratio
+                rows.append(bench_parallel(u, method, False, min_s, cap, executor="torch"))
+            rows.append(bench_parallel(u, method, True, min_s, cap))
+        for b in sizes:
+            rows.append(bench_batched(b, u, "fast", True, min_s, 10**6))
+        rows.append(bench_parallel(u, "fast", False, min_s, 10**6, far_field=True))
+    return rows, [breakdown(b, 1, "fast", ff, min_s) for b in sizes for ff in (False, True)]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="B <= 256 and fewer cases")
@@ -242,6 +301,12 @@ def main() -> None:
     ap.add_argument("--json", default=None, help="write the raw numbers here")
     ap.add_argument(
         "--controllers", action="store_true", help="only the controller table (paper scenario)"
+    )
+    ap.add_argument(
+        "--uavs-matrix",
+        action="store_true",
+        help="only the several-UAV rows (UAVs x trains 1x4, 2x4, 4x8, 8x16; fast; 1 torch "
+        "thread; B = 256 and 4096 and the ParallelEnv); the default run includes them",
     )
     ap.add_argument(
         "--frame", default=None, help="only render a frame of the paper scenario to this PNG"
@@ -256,24 +321,10 @@ def main() -> None:
         render_paper_frame(args.frame)
         return
     sizes = (1, 256) if args.quick else (1, 256, 4096)
-    rows = []
-    for u in (1, 4):
-        for method in ("fast", "exact"):
-            for b in sizes:
-                if method == "exact" and (b > 256 or (u == 4 and b > 1)):
-                    continue  # CP-SAT per instance: seconds per step (see the notes)
-                rows.append(
-                    bench_batched(b, u, method, False, args.min_s, 10**6 if method == "fast" else 3)
-                )
-            cap = 10**6 if method == "fast" else 20
-            rows.append(bench_parallel(u, method, False, args.min_s, cap))
-            if method == "fast" and u == 1:  # the same loop on the torch core, for the ratio
-                rows.append(bench_parallel(u, method, False, args.min_s, cap, executor="torch"))
-            rows.append(bench_parallel(u, method, True, args.min_s, cap))
-        for b in sizes:
-            rows.append(bench_batched(b, u, "fast", True, args.min_s, 10**6))
-        rows.append(bench_parallel(u, "fast", False, args.min_s, 10**6, far_field=True))
-    parts = [breakdown(b, 1, "fast", ff, args.min_s) for b in sizes for ff in (False, True)]
+    rows, parts = ([], []) if args.uavs_matrix else one_and_four_uavs(sizes, args.min_s)
+    from bench_env_cases import UAV_MATRIX, uav_matrix, uav_matrix_table
+
+    matrix = uav_matrix(UAV_MATRIX, tuple(b for b in sizes if b > 1), args.min_s)
     meta = {
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
@@ -282,6 +333,18 @@ def main() -> None:
         "loadavg_end": os.getloadavg(),
     }
     print(f"# bench_env  {meta}")
+    if rows:
+        _main_tables(rows, parts)
+    print("\n## Several UAVs (issue 13): fast, exact channel, 1 torch thread\n")
+    print(uav_matrix_table(matrix))
+    if args.json:
+        with open(args.json, "w") as f:
+            out = {"meta": meta, "rows": rows, "breakdown": parts, "uav_matrix": matrix}
+            json.dump(out, f, indent=1)
+
+
+def _main_tables(rows: list[dict], parts: list[dict]) -> None:
+    """Print the main table and the breakdown."""
     print(
         "| front-end | B | U | assignment | channel | executor | ms/step "
         "| env-steps/s (median) | best window |"
@@ -306,9 +369,6 @@ def main() -> None:
             f"| {p['rest_ms']:.2f} | {p['channel_ms']:.2f} "
             f"| {p['assignment_ms']:.2f} |"
         )
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"meta": meta, "rows": rows, "breakdown": parts}, f, indent=1)
 
 
 if __name__ == "__main__":
