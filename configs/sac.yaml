@@ -61,8 +61,10 @@ eval:
   scenario_seed: 2024     # seed of the held-out scenarios (disjoint from training seeds)
   assignment: exact       # assignment used in evaluation: exact (CP-SAT) | fast | equal | random
   rel_gap: 1.0e-3         # exact: certified relative optimality gap accepted in evaluation, in [0, 1)
-  time_limit_s: 0.2       # exact: wall-clock limit per slot instance; the best assignment found is used. 1 UAV
-                          # proves in ~1 ms; several UAVs often need CP-SAT past it (then within ~1 % of the bound)
+  time_limit_s: null      # exact: optional wall-clock cap per slot instance [s]; null = none (default). A cap makes
+                          # the evaluation depend on machine speed and load: leave it null for reported numbers
+  work_limit: null        # exact: deterministic work budget per slot instance (CP-SAT deterministic s; null = the
+                          # solver default); instances it leaves uncertified: eval/<set>/<controller>/uncertified_slots
   oracle: true            # DP oracle on the paper scenario (1 UAV) for the optimality gap
   figure: true            # trajectory figure at each evaluation (PNG + wandb/tensorboard image)
 

@@ -63,7 +63,8 @@ rate_model: additive      # additive (eq. 9, the paper) | coherent (amplitudes a
 phase_bits: null          # coherent model: b-bit phase quantisation; null = continuous phases
 assignment: fast          # exact (CP-SAT) | fast (greedy) | equal | random
 assignment_rel_gap: 1.0e-4  # relative optimality gap accepted by the exact solver
-assignment_time_limit_s: null  # exact solver's wall-clock limit per instance (null = 10 s); best found is used
+assignment_time_limit_s: null  # exact: optional wall-clock cap per instance [s] (null = none); a cap makes results machine-dependent
+assignment_work_limit: null  # exact: deterministic work budget per instance (CP-SAT deterministic s; null = the solver default)
 reward: minrate           # minrate (normalised min rate + penalties) | paper (eq. 15)
 r0_bps: 0.0               # minimum rate R0 of C2 (open: 0)
 reward_scale_bps: null    # divides the rate in the reward; null = auto (static SU UAV, marl_irs.sim.reward_scale)

@@ -27,7 +27,8 @@ eval:
   env_batch: 64           # env-steps/s measured with this many environments
   assign_slots: 5         # assignment-time instances (slots of the paper scenario)
   assign_repeats: 2
-  exact_time_limit_s: 10.0
+  exact_time_limit_s: null  # exact: optional wall-clock cap per instance [s]; null = none (results then do not depend on the machine)
+  exact_work_limit: null  # exact: deterministic work budget per instance (CP-SAT deterministic s); null = the solver default
 
 aggregate: null           # a sweep directory: aggregate its point.json files and exit
 publish: false            # aggregation: copy the figure to docs/figures/scaling_*.png and the table into docs/results.md

@@ -263,9 +263,17 @@ class EnvConfig:
         assignment: element-to-train assignment per slot: ``exact`` | ``fast`` | ``equal`` |
             ``random``.
         assignment_rel_gap: relative optimality gap accepted by the ``exact`` solver.
-        assignment_time_limit_s: wall-clock limit per instance of the ``exact`` solver (``None``
-            = :data:`marl_irs.assignment.DEFAULT_TIME_LIMIT_S`); when reached, the best
-            assignment found is used (a warning says so).
+        assignment_time_limit_s: optional wall-clock cap per instance of the ``exact`` solver
+            (seconds, > 0; ``None`` = no wall-clock cap, the default). When reached, the best
+            assignment found is used (a warning says so); since where it stops depends on the
+            machine's speed and load, a set cap makes results machine-dependent: leave it
+            ``None`` for anything reported.
+        assignment_work_limit: deterministic work budget per instance of the ``exact`` solver
+            (CP-SAT deterministic seconds, > 0; ``None`` = the solver's default,
+            :data:`marl_irs.assignment.DEFAULT_WORK_LIMIT`). With no wall-clock cap the result
+            depends only on the weights, ``assignment_rel_gap`` and this budget; where the budget
+            runs out first, the best assignment found is used, uncertified (its ``status``
+            and ``optimal`` say so).
         reward: ``"minrate"`` (R̄(k) normalised, band and separation penalties; default) or
             ``"paper"`` (eq. 15).
         r0_bps: minimum rate ``R0`` of C2 (paper reward ends the episode below it).
@@ -290,6 +298,7 @@ class EnvConfig:
     assignment: str = "fast"
     assignment_rel_gap: float = 1e-4
     assignment_time_limit_s: float | None = None
+    assignment_work_limit: float | None = None
     reward: str = "minrate"
     r0_bps: float = 0.0
     reward_scale_bps: float | None = None
@@ -340,6 +349,7 @@ class EnvConfig:
         check_choice(f"{prefix}.assignment", self.assignment, ASSIGNMENT_METHODS)
         _num(self, prefix, "assignment_rel_gap", **REL_GAP_RANGE)
         _opt_num(self, prefix, "assignment_time_limit_s", lo=0.0, hi=1e6, lo_open=True)
+        _opt_num(self, prefix, "assignment_work_limit", lo=0.0, hi=1e6, lo_open=True)
         check_choice(f"{prefix}.reward", self.reward, REWARDS)
         _num(self, prefix, "r0_bps", lo=0.0, hi=1e15)
         _opt_num(self, prefix, "reward_scale_bps", lo=0.0, hi=1e15, lo_open=True)

@@ -6,17 +6,25 @@ layout. Per point (:func:`run_point`):
 * simulator throughput: env-steps/s of :class:`~marl_irs.sim.Simulator` (``env_batch`` envs,
   random actions, the ``fast`` assignment that training uses);
 * assignment time of one slot (all UAVs' elements jointly), ``exact`` and ``fast``, on the
-  paper scenario's instances (:func:`marl_irs.evaluation.timing.assignment_times`);
+  paper scenario's instances (:func:`marl_irs.evaluation.timing.assignment_times`), with the
+  share of ``exact`` instances certified and the slots of those that were not
+  (``exact_certified_fraction``, ``exact_uncertified_slots``);
 * a SAC policy trained as ``train/sac.py`` does (:func:`marl_irs.training.launch.train_runs`,
   ``logger=csv``; budget ``train.total_frames``);
 * ``Σ_k R̄(k)`` on the paper scenario of the learned policy and the controllers (static SU,
   greedy lookahead, random, and the DP oracle up to ``oracle_max_uav`` UAVs), all with
   ``eval.assignment`` (``fast`` by default: ``exact`` CP-SAT on 800 x 16 instances would
-  dominate the study's time);
+  dominate the study's time), and per controller the slot assignments ``exact`` left
+  uncertified (``uncertified_slots``; 0 for the other methods);
 * training time to ``target_fraction`` of the best non-oracle controller: the first training
   evaluation (eval/paper/policy/sum_min_rate_bps) at or above the target, converted to wall
   time as ``wall_time_s * frames / total_frames`` (the run's average rate; evaluations and
   start-up included).
+
+``exact`` everywhere (timing, evaluation, the training's evaluations) uses
+``eval.exact_time_limit_s`` (default ``None``: no wall-clock cap, so the results do not depend
+on the machine) and ``eval.exact_work_limit`` (the deterministic budget; ``None`` = the solver's
+default).
 
 Each job writes ``point.json`` into its Hydra job directory;
 :func:`marl_irs.evaluation.scaling_report.aggregate` collects them after the sweep.
@@ -35,13 +43,34 @@ from typing import Any
 
 import torch
 
-from marl_irs.config import EnvConfig
+from marl_irs.config import EnvConfig, check_number
 from marl_irs.evaluation.logs import read_scalar, read_summary
 from marl_irs.evaluation.runs import is_finished
 
 log = logging.getLogger(__name__)
 
-__all__ = ["point_config", "run_point"]
+__all__ = ["exact_limits_of", "point_config", "run_point"]
+
+#: the study's exact-solver limit keys under ``eval`` -> the EnvConfig fields they set
+LIMIT_KEYS = {
+    "exact_time_limit_s": "assignment_time_limit_s",
+    "exact_work_limit": "assignment_work_limit",
+}
+
+
+def exact_limits_of(ev: Mapping) -> dict[str, float | None]:
+    """The study's ``exact`` limits from its ``eval`` options, as EnvConfig fields
+    (``assignment_time_limit_s``, ``assignment_work_limit``); a missing or null key is
+    ``None`` (no wall-clock cap / the solver's default budget). Raises
+    :class:`~marl_irs.config.ConfigError` naming the key for a value that is not a real
+    number in (0, 1e6]."""
+    out: dict[str, float | None] = {}
+    for key, field in LIMIT_KEYS.items():
+        v = ev.get(key)
+        out[field] = (
+            None if v is None else check_number(f"eval.{key}", v, lo=0.0, hi=1e6, lo_open=True)
+        )
+    return out
 
 
 def point_config(n_uav: int, n_train: int, side: int, base: EnvConfig | None = None) -> EnvConfig:
@@ -61,6 +90,7 @@ def _train(point: Mapping, opts: Mapping, run_dir: Path, threads: int) -> dict:
 
     t = opts.get("train") or {}
     side = point["side"]
+    limits = exact_limits_of(opts.get("eval") or {})
     ov = [
         f"env.n_uav={point['n_uav']}",
         f"env.n_train={point['n_train']}",
@@ -77,18 +107,27 @@ def _train(point: Mapping, opts: Mapping, run_dir: Path, threads: int) -> dict:
         "logger=csv",
         "logger.progress=false",
         f"threads={threads}",
+        *[
+            f"eval.{name}={limits[field]!r}"
+            for name, field in (
+                ("time_limit_s", "assignment_time_limit_s"),
+                ("work_limit", "assignment_work_limit"),
+            )
+            if limits[field] is not None
+        ],
         *list(t.get("overrides") or []),
     ]
     return train_runs([(run_dir, ov)], jobs=1, threads=threads)[0]
 
 
-def _objective(cfg: EnvConfig, controller, seed: int = 0) -> tuple[float, list[float]]:
-    from marl_irs.controllers import rollout
+def _objective(cfg: EnvConfig, controller, seed: int = 0) -> tuple[float, list[float], int]:
+    """``Σ_k R̄(k)``, ``R̄(k)`` per slot and the uncertified slot assignments of one episode."""
     from marl_irs.sim import Simulator
+    from marl_irs.training.evaluation import rollout_counted
 
     sim = Simulator(cfg, 1, seed=seed)
-    r = rollout(sim, controller, seed=seed)
-    return float(r.objective[0]), r.min_rate_bps[:, 0].tolist()
+    r, uncertified = rollout_counted(sim, controller, seed)
+    return float(r.objective[0]), r.min_rate_bps[:, 0].tolist(), uncertified
 
 
 def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
@@ -109,7 +148,8 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
     if threads:
         torch.set_num_threads(threads)
     ev = opts.get("eval") or {}
-    cfg = point_config(point["n_uav"], point["n_train"], point["side"])
+    limits = exact_limits_of(ev)
+    cfg = point_config(point["n_uav"], point["n_train"], point["side"]).replace(**limits)
     t_all = time.perf_counter()
     res: dict[str, Any] = {
         "n_uav": cfg.n_uav,
@@ -126,11 +166,14 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
         methods=("exact", "fast"),
         n_slots=int(ev.get("assign_slots", 5)),
         repeats=int(ev.get("assign_repeats", 2)),
-        time_limit_s=float(ev.get("exact_time_limit_s", 10.0)),
+        time_limit_s=limits["assignment_time_limit_s"],
+        work_limit=limits["assignment_work_limit"],
     )
     res["assign_ms"] = {m: 1e3 * v[0] for m, v in at["seconds"].items()}
     res["assign_max_ms"] = {m: 1e3 * v[0] for m, v in at["max_seconds"].items()}
     res["exact_certified_fraction"] = at["optimal_fraction"][0]
+    res["exact_uncertified_slots"] = at["uncertified_slots"][0]
+    res["exact_limits"] = limits
     # training
     t0 = time.perf_counter()
     run_dir = out / "train"
@@ -150,13 +193,23 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
         ctrl["oracle"] = OracleController(method="fast")
     scores: dict[str, float] = {}
     per_slot: dict[str, list[float]] = {}
+    uncertified: dict[str, int] = {}
     ctrl_s: dict[str, float] = {}
     for name, c in {"learned": PolicyController(actor), **ctrl}.items():
         t1 = time.perf_counter()
-        scores[name], per_slot[name] = _objective(ecfg, c)
+        scores[name], per_slot[name], uncertified[name] = _objective(ecfg, c)
         ctrl_s[name] = time.perf_counter() - t1
+        if uncertified[name]:
+            log.warning(
+                "point %s: %d slot assignment(s) of %s not certified within rel_gap = %g",
+                dict(point),
+                uncertified[name],
+                name,
+                ecfg.assignment_rel_gap,
+            )
     res["objective_bps"] = scores
     res["min_rate_bps"] = per_slot
+    res["uncertified_slots"] = uncertified
     res["controller_eval_s"] = ctrl_s
     best_name = max(
         (k for k in scores if k not in ("learned", "oracle", "random")), key=lambda k: scores[k]

@@ -130,16 +130,24 @@ class BufferConfig:
 
 @dataclass(frozen=True)
 class EvalConfig:
-    """Evaluation on fixed held-out scenarios, deterministic actions."""
+    """Evaluation on fixed held-out scenarios, deterministic actions.
+
+    With the defaults the evaluation's numbers do not depend on the machine: ``exact`` runs
+    without a wall-clock cap, bounded only by its deterministic work budget (``work_limit``).
+    """
 
     every_batches: int = 10  #: evaluate every this many collected batches (0 = only at the end)
     random_scenarios: int = 4  #: held-out random-layout scenarios besides the paper one
     scenario_seed: int = 2024  #: seed of the held-out scenarios (never used for training)
-    assignment: str = "exact"  #: assignment method during evaluation
+    assignment: str = "exact"  #: assignment method during evaluation: exact|fast|equal|random
     rel_gap: float = 1e-3  #: exact solver: certified relative gap accepted, in [0, 1) as solve's
-    time_limit_s: float = (
-        0.2  #: exact solver: limit per instance during evaluation (best found is used)
-    )
+    #: exact solver: optional wall-clock cap per slot instance in seconds (> 0; None = none, the
+    #: default). A cap makes evaluation results depend on machine speed and load.
+    time_limit_s: float | None = None
+    #: exact solver: deterministic work budget per slot instance (CP-SAT deterministic seconds,
+    #: > 0; None = the solver's default); instances it stops uncertified are counted in
+    #: ``eval/<set>/<controller>/uncertified_slots``
+    work_limit: float | None = None
     oracle: bool = True  #: compute the DP oracle on the paper scenario (1 UAV) for the gap
     figure: bool = True  #: trajectory figure at each evaluation
 
@@ -149,7 +157,9 @@ class EvalConfig:
         _int(self, p, "scenario_seed", 0, 2**62)
         check_choice(f"{p}.assignment", self.assignment, ("exact", "fast", "equal", "random"))
         _real(self, p, "rel_gap", lo=0.0, hi=1.0, hi_open=True)  # solve(): rel_gap in [0, 1)
-        _real(self, p, "time_limit_s", lo=0.0, hi=1e6, lo_open=True)
+        for name in ("time_limit_s", "work_limit"):
+            if getattr(self, name) is not None:
+                _real(self, p, name, lo=0.0, hi=1e6, lo_open=True)
         _bool(self, p, "oracle", "figure")
 
 
@@ -245,8 +255,11 @@ class TrainConfig:
         Checkpoints store it; resuming refuses a checkpoint whose fingerprint differs (another
         env, network or optimiser configuration). Budgets, logging and eval are excluded.
         """
+        env = self.env.to_dict()
+        if env.get("assignment_work_limit") is None:  # added later: older checkpoints resume
+            env.pop("assignment_work_limit", None)
         keep = {
-            "env": self.env.to_dict(),
+            "env": env,
             "backend": self.env_runtime.backend,
             "num_envs": self.env_runtime.num_envs,
             "network": dataclasses.asdict(self.network),

@@ -11,12 +11,21 @@ Metric names (docs/metrics.md): ``eval/<set>/<controller>/<quantity>`` with ``<s
 ``paper`` | ``heldout`` and ``<controller>`` one of ``policy`` | ``static`` | ``random`` |
 ``oracle`` (paper only), plus the ratios ``eval/paper/oracle_fraction`` and
 ``eval/paper/over_static`` (the learned policy over the oracle / the static controller).
+
+Determinism: by default ``exact`` runs with no wall-clock cap (``eval.time_limit_s = None``),
+bounded only by its deterministic work budget (``eval.work_limit``), so the numbers depend on
+the seeds and the policy, not on the machine. The slot assignments that ``exact`` returned
+without certifying ``eval.rel_gap`` are counted per set and controller,
+``eval/<set>/<controller>/uncertified_slots`` (:func:`rollout_counted`; 0: every reported
+number rests on certified assignments).
 """
 
 from __future__ import annotations
 
 import io
 import logging
+import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +34,7 @@ from tensordict import TensorDict
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from marl_irs.assignment import AssignmentNotProvenWarning
 from marl_irs.config import EnvConfig
 from marl_irs.controllers import (
     Controller,
@@ -48,6 +58,8 @@ PAPER_METRIC = "eval/paper/policy/sum_min_rate_bps"
 HELDOUT_METRIC = "eval/heldout/policy/sum_min_rate_bps"
 #: the learned policy's Σ_k R̄(k) over the oracle's, on the paper scenario
 ORACLE_FRACTION = "eval/paper/oracle_fraction"
+#: "... on 3 of 4 instance(s) ...": how many instances of one solve() call a warning is about
+_INSTANCES = re.compile(r"on (\d+) of \d+ instance")
 
 
 class PolicyController(Controller):
@@ -70,14 +82,49 @@ class PolicyController(Controller):
 
 
 def eval_config(cfg: EnvConfig, ev: EvalConfig, layout: str) -> EnvConfig:
-    """The evaluation variant of a training env config (full horizons, the eval assignment)."""
+    """The evaluation variant of a training env config: full horizons and the eval assignment
+    with its exact settings (``rel_gap``, ``time_limit_s``, ``work_limit``)."""
     return cfg.replace(
         assignment=ev.assignment,
         assignment_rel_gap=ev.rel_gap,
         assignment_time_limit_s=ev.time_limit_s,
+        assignment_work_limit=ev.work_limit,
         layout=layout,
         reward="minrate",
     )
+
+
+def uncertified_count(caught: list[warnings.WarningMessage]) -> int:
+    """Assignment instances that ``solve(method="exact")`` returned without certifying its
+    ``rel_gap``, from the :class:`~marl_irs.assignment.AssignmentNotProvenWarning` (and
+    subclass) warnings it issued: each names ``k of B`` instances of one batched call (an
+    ``n_uncertified`` attribute of the warning, where set, takes precedence; a warning naming no
+    count counts once). Other warnings are ignored."""
+    n = 0
+    for w in caught:
+        if not issubclass(w.category, AssignmentNotProvenWarning):
+            continue
+        k = getattr(w.message, "n_uncertified", None)
+        if k is None:
+            found = _INSTANCES.search(str(w.message))
+            k = int(found.group(1)) if found else 1
+        n += int(k)
+    return n
+
+
+def rollout_counted(
+    sim: Simulator, controller: Controller, seed: int | None
+) -> tuple[RolloutResult, int]:
+    """:func:`marl_irs.controllers.rollout` of one episode, with the number of slot assignment
+    instances (environments x slots, the reset's included) left uncertified
+    (:func:`uncertified_count`). Those warnings are consumed; other warnings are re-issued."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", AssignmentNotProvenWarning)
+        result = rollout(sim, controller, seed=seed)
+    for w in caught:
+        if not issubclass(w.category, AssignmentNotProvenWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+    return result, uncertified_count(caught)
 
 
 class Evaluator:
@@ -90,6 +137,8 @@ class Evaluator:
     def __init__(self, cfg: TrainConfig) -> None:
         self.cfg = cfg
         ev = cfg.eval
+        #: controller -> scenario set -> uncertified slot assignments of its last rollouts
+        self.uncertified: dict[str, dict[str, int]] = {}
         self.sims = {
             "paper": Simulator(eval_config(cfg.env, ev, "paper"), 1, seed=ev.scenario_seed)
         }
@@ -97,28 +146,49 @@ class Evaluator:
             rcfg = eval_config(cfg.env, ev, "random")
             self.sims["random"] = Simulator(rcfg, ev.random_scenarios, seed=ev.scenario_seed)
         self.baselines = {
-            "static": self.run_controller(StaticController()),
-            "random": self.run_controller(RandomController(seed=ev.scenario_seed)),
+            "static": self.run_controller(StaticController(), "static"),
+            "random": self.run_controller(RandomController(seed=ev.scenario_seed), "random"),
         }
         if ev.oracle and cfg.env.n_uav == 1:
             # planned with the fast assignment on the grid, replayed with the eval assignment
             oracle = OracleController(method="fast")
-            self.baselines["oracle"] = {
-                "paper": rollout(self.sims["paper"], oracle, seed=ev.scenario_seed)
-            }
+            self.baselines["oracle"] = self.run_controller(oracle, "oracle", sets=("paper",))
 
-    def run_controller(self, controller: Controller) -> dict[str, RolloutResult]:
-        """One full episode of ``controller`` on every held-out scenario set."""
-        return {
-            k: rollout(sim, controller, seed=self.cfg.eval.scenario_seed)
-            for k, sim in self.sims.items()
-        }
+    def run_controller(
+        self,
+        controller: Controller,
+        name: str | None = None,
+        sets: tuple[str, ...] | None = None,
+    ) -> dict[str, RolloutResult]:
+        """One full episode of ``controller`` on every held-out scenario set (or on ``sets``);
+        the uncertified slot assignments go to ``self.uncertified[name]`` (default
+        ``controller.name``) and, where there are any, to a logged warning."""
+        name = name or controller.name
+        runs, counts = {}, {}
+        for k in sets or tuple(self.sims):
+            sim = self.sims[k]
+            runs[k], counts[k] = rollout_counted(sim, controller, self.cfg.eval.scenario_seed)
+            if counts[k]:
+                log.warning(
+                    "evaluation: %d slot assignment(s) of %s on the %s set were not certified "
+                    "within eval.rel_gap = %g (eval/%s/%s/uncertified_slots)",
+                    counts[k],
+                    name,
+                    SETS[k],
+                    self.cfg.eval.rel_gap,
+                    SETS[k],
+                    name,
+                )
+        self.uncertified[name] = counts
+        return runs
 
-    @staticmethod
-    def _summarise(controller: str, runs: dict[str, RolloutResult]) -> dict[str, float]:
-        """``eval/<set>/<controller>/sum_min_rate_bps`` (mean over the set's scenarios) and
-        ``.../mean_min_rate_bps`` (the same per slot) for every scenario set of ``runs``."""
+    def _summarise(self, controller: str, runs: dict[str, RolloutResult]) -> dict[str, float]:
+        """``eval/<set>/<controller>/sum_min_rate_bps`` (mean over the set's scenarios),
+        ``.../mean_min_rate_bps`` (the same per slot) and ``.../uncertified_slots`` (slot
+        assignments of the set's episodes that ``exact`` left uncertified) for every scenario
+        set of ``runs``."""
         m: dict[str, float] = {}
+        counts = self.uncertified.get(controller, {})
         for where, r in runs.items():
             name = SETS[where]
             value = float(r.objective.mean())
@@ -126,12 +196,13 @@ class Evaluator:
             m[f"eval/{name}/{controller}/mean_min_rate_bps"] = value / max(
                 1, r.min_rate_bps.shape[0]
             )
+            m[f"eval/{name}/{controller}/uncertified_slots"] = float(counts.get(where, 0))
         return m
 
     def run(self, actor: torch.nn.Module) -> tuple[dict[str, float], np.ndarray | None]:
         """Metrics ``eval/<set>/<controller>/...`` for the policy and the baselines, their
         ratios on the paper scenario, and a trajectory figure."""
-        runs = self.run_controller(PolicyController(actor))
+        runs = self.run_controller(PolicyController(actor), "policy")
         metrics = self._summarise("policy", runs)
         for name, b in self.baselines.items():
             metrics.update(self._summarise(name, b))
