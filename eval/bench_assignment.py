@@ -316,7 +316,8 @@ def targets(rows: list[dict]) -> str:
     lines = [
         f"N=100 M=4 exact rel_gap=0: median {fmt_t(e0)}; plain CP-SAT {fmt_t(cp)}; "
         f"ratio {cp / e0:.0f}x",
-        f"N=100 M=4 exact rel_gap=1e-4: median {fmt_t(e4)}; GEKKO {gekko}; ratio {gk / e4:.0f}x",
+        f"N=100 M=4 exact rel_gap=1e-4: median {fmt_t(e4)}; GEKKO {gekko}"
+        + ("" if math.isnan(gk) else f"; ratio {gk / e4:.0f}x"),
         f"N=10000 M=16 exact rel_gap=1e-3: median {big_med}, max {big_max}, "
         f"gap reached {sum(big_ok)}/{len(big_ok)}",
     ]

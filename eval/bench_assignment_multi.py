@@ -254,21 +254,26 @@ def markdown(summary: list[dict], cpsat_limit_s: float) -> str:
         )
         out.append(
             f"target {s['case']} exact rel_gap={s['rel_gap']:g}: median {s['median_ms']:.2f} ms "
-            f"(<= {lim * 1e3:g} ms), certified {s['certified']}/{s['instances']} (all), "
-            f"speed-up {_speedup(s)} (>= {TARGET_SPEEDUP:g}x where CP-SAT finished): "
+            f"(target <= {lim * 1e3:g} ms), certified {s['certified']}/{s['instances']} "
+            f"(target: all), speed-up {_speedup(s)} (target >= {TARGET_SPEEDUP:g}x where "
+            "CP-SAT finished): "
             f"{'met' if ok else 'NOT met'}"
         )
     return "\n".join(out)
 
 
 def _speedup(s: dict) -> str:
-    """The speed-up cell: median over finished instances, or the lower bound."""
+    """The speed-up cell: median over the instances plain CP-SAT finished, or, where it
+    finished none, the lower bound ``cap / median t_exact`` (only when exact certified all)."""
     if s["method"] != "exact":
         return "-"
     k = f"{s['cpsat_finished']}/{s['instances']} finished"
     if not math.isnan(s["speedup_median"]):
-        return f"{s['speedup_median']:,.0f}x ({k})"
-    return f"not finished; >= {s['speedup_lower_bound']:,.0f}x ({k})"
+        x = s["speedup_median"]
+        return (f"{x:,.0f}x" if x >= 10 else f"{x:.2g}x") + f" ({k})"
+    if s["certified"] == s["instances"]:
+        return f"CP-SAT not finished ({k}); >= {s['speedup_lower_bound']:,.0f}x"
+    return f"CP-SAT not finished ({k})"
 
 
 def multi_section(
