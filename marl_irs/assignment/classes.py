@@ -9,7 +9,7 @@ import math
 import torch
 from torch import Tensor
 
-from marl_irs.assignment.counts import blocks_to_trains, class_swaps, count_split, fill_class
+from marl_irs.assignment.counts import blocks_to_trains, class_counts, count_split
 from marl_irs.channel import WeightFactors, block_rows
 
 #: ``fast``: consecutive elements whose total weights differ by less than this (relative) are
@@ -18,7 +18,7 @@ FAST_CLASS_RTOL = 0.05
 #: ``fast``: at most this many classes per instance (weights with more go to the refinement).
 FAST_MAX_CLASSES = 16
 #: ``fast`` with several classes: at most this many class trades per class and train
-CLASS_SWAP_ROUNDS = 4
+CLASS_SWAP_ROUNDS = 4  # the default of :func:`.counts.class_counts`
 
 
 def bound_finish(bound: Tensor, pos: Tensor, served_min: Tensor, n: int, m: int) -> Tensor:
@@ -51,6 +51,20 @@ def _one_class(hmax: Tensor, hmin: Tensor) -> Tensor:
     return (hmax <= hmin * (1.0 + FAST_CLASS_RTOL)).all(-1)
 
 
+def class_lagrangian_bound(
+    hmax: Tensor, ccnt: Tensor, served: Tensor, pos: Tensor, n: int, m: int
+) -> Tensor:
+    """Valid bound ``[B]`` on eq. 9 from class maxima ``hmax [B, G, M]`` (every element of
+    class ``g`` has ``w[n, m] <= hmax[g, m]``) and class sizes ``ccnt [B, G]``: the Lagrangian
+    (LP-dual) bound ``sum_g ccnt_g max_m lam_m hmax[g, m] / sum_m lam_m`` with ``lam = 1 /
+    served`` (any ``lam >= 0`` gives a valid bound; this one is near the LP optimum when the
+    assignment is near-balanced), inflated for rounding by :func:`bound_finish`."""
+    lam = 1.0 / served.clamp_min(torch.finfo(served.dtype).tiny)
+    lam = lam / lam.sum(-1, keepdim=True)
+    lag = (ccnt * (hmax * lam.unsqueeze(1)).amax(-1)).sum(-1)
+    return bound_finish(lag, pos, served.amin(-1), n, m)
+
+
 def fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """The class-count solution for ``w = [B, N, M]``, with no loop over elements.
 
@@ -58,16 +72,17 @@ def fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     whose weights for every train lie within ``FAST_CLASS_RTOL`` (relative) of each other is
     one class; otherwise consecutive elements whose totals ``sum_m w[n, m]`` differ by less
     than that form a class (one per UAV in the simulator's element order; at most
-    ``FAST_MAX_CLASSES``, the rest merged into the last). Class by class, the counts per
-    train maximise the worst train with the class's mean weights (:func:`fill_class`, exact
-    for one class of identical elements), and each class's counts become contiguous index
-    blocks (:func:`blocks_to_trains`).
+    ``FAST_MAX_CLASSES``, the rest merged into the last). The counts per class and train
+    come from the class mean weights (:func:`.counts.class_counts`: exact for one class of
+    identical elements, sequential fill and class trades for several), and each class's
+    counts become contiguous index blocks (:func:`blocks_to_trains`).
 
-    Returns ``train_of [B, N]``, objective ``[B]``, a valid bound ``[B]`` (counting bound on
-    the per-train maxima, ``min_m sum_n w``), served ``[B, M]`` and whether each instance is
-    one class ``[B]``. The gap is within the spread of the weights inside a class, so it is
-    small exactly where the class model holds; :func:`.refine.fast_refine` refines the other
-    instances.
+    Returns ``train_of [B, N]``, objective ``[B]``, a valid bound ``[B]`` (the least of the
+    counting bound on the per-train maxima, ``min_m sum_n w`` and the class Lagrangian bound
+    :func:`class_lagrangian_bound`), served ``[B, M]`` and whether each instance's classes
+    are clean ``[B]``: every class's weights for every train within ``FAST_CLASS_RTOL`` of
+    each other (one IRS per class), so the class model holds and the solution stands; for the
+    other instances :func:`.refine.fast_refine` refines it.
     """
     b, n, m = w.shape
     dt, dev = w.dtype, w.device
@@ -87,24 +102,26 @@ def fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     if g == 1:
         csum = w.sum(1).unsqueeze(1)  # [B, 1, M]
         ccnt = torch.full((b, 1), float(n), dtype=dt, device=dev)
+        cmax = hmax.unsqueeze(1)
+        clean = one_class
     else:
-        csum = torch.zeros(b, g, m, dtype=dt, device=dev).scatter_add_(
-            1, seg.unsqueeze(-1).expand(b, n, m), w
-        )
+        idx = seg.unsqueeze(-1).expand(b, n, m)
+        csum = torch.zeros(b, g, m, dtype=dt, device=dev).scatter_add_(1, idx, w)
         ccnt = torch.zeros(b, g, dtype=dt, device=dev).scatter_add_(
             1, seg, torch.ones(b, n, dtype=dt, device=dev)
         )
+        cmax = torch.zeros(b, g, m, dtype=dt, device=dev).scatter_reduce_(
+            1, idx, w, "amax", include_self=False
+        )
+        cmin = torch.full((b, g, m), math.inf, dtype=dt, device=dev).scatter_reduce_(
+            1, idx, w, "amin", include_self=False
+        )
+        empty = (ccnt == 0).unsqueeze(-1)
+        cmax = cmax.masked_fill(empty, 0.0)
+        clean = ((cmax <= cmin * (1.0 + FAST_CLASS_RTOL)) | empty).all(-1).all(-1)
+        clean = clean & ~(jump.sum(-1) >= FAST_MAX_CLASSES)  # no classes merged by the cap
     hmean = (csum / ccnt.clamp_min(1.0).unsqueeze(-1)).clamp_min(tiny)
-    acc = torch.zeros(b, m, dtype=dt, device=dev)
-    ks = []
-    for j in range(g):
-        k = fill_class(acc, hmean[:, j], ccnt[:, j])
-        acc = acc + k * hmean[:, j]
-        ks.append(k)
-    kk = torch.stack(ks, 1)  # [B, G, M], each class's row sums to its size
-    if g > 1:
-        kk = class_swaps(kk, hmean, CLASS_SWAP_ROUNDS * g * m)
-    kk = kk.long()
+    kk = class_counts(hmean, ccnt).long()  # [B, G, M], each class's row sums to its size
     t = blocks_to_trains(kk, n)
     own = w.gather(2, t.unsqueeze(-1)).squeeze(-1)
     served = torch.zeros(b, m, dtype=dt, device=dev).scatter_add_(1, t, own)
@@ -114,7 +131,9 @@ def fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     cnt = (count_split(hs, n) * hs).amin(-1)
     tot = csum.sum(1).amin(-1)
     bound = bound_finish(torch.minimum(cnt, tot), pos, zmin, n, m)
-    return t, zmin, bound, served, one_class
+    if g > 1:
+        bound = torch.minimum(bound, class_lagrangian_bound(cmax, ccnt, served, pos, n, m))
+    return t, zmin, bound, served, clean
 
 
 def _unblock(x: Tensor, rows: int) -> Tensor:

@@ -34,13 +34,13 @@ def _fast_chunk(wb: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """``fast`` on one chunk ``[B, N, M]``: train_of ``[B, N]``, objective, bound, served.
 
     Every instance first gets the class-count solution (:func:`fast_counts`, a few batched
-    passes). Instances of one class (one IRS: the solution is within the elements' weight
-    spread of the optimum, which the bound's looseness hides) keep it; instances of several
-    classes it leaves more than ``FAST_REFINE_GAP`` below their bound (several UAVs, random
-    weights) go on to :func:`fast_refine`.
+    passes). Instances whose classes are clean (one IRS per class: the solution is within the
+    elements' weight spread of the class-level solution, which the bound's looseness hides)
+    keep it; the others it leaves more than ``FAST_REFINE_GAP`` below their bound (random
+    weights, classes the segmentation cannot separate) go on to :func:`fast_refine`.
     """
-    t, zmin, bound, served, one_class = fast_counts(wb)
-    weak = torch.nonzero((zmin < bound * (1.0 - FAST_REFINE_GAP)) & ~one_class).squeeze(1)
+    t, zmin, bound, served, clean = fast_counts(wb)
+    weak = torch.nonzero((zmin < bound * (1.0 - FAST_REFINE_GAP)) & ~clean).squeeze(1)
     if weak.numel():
         tw, zw, bw, sw = fast_refine(wb.index_select(0, weak), t.index_select(0, weak))
         better = zw > zmin[weak]
