@@ -67,6 +67,7 @@ from marl_irs.assignment.base import (
     Assignment,
     AssignmentNotProvenWarning,
     AssignmentTimeLimitWarning,
+    AssignmentWorkLimitWarning,
 )
 from marl_irs.assignment.bounds import (
     LP_NEWTON_GROUPS,
@@ -81,7 +82,7 @@ from marl_irs.assignment.classes import (
     fast_factored,
 )
 from marl_irs.assignment.counts import count_split
-from marl_irs.assignment.exact import CPSAT_MAX_PAIRS, LP_NEWTON_MIN_N
+from marl_irs.assignment.exact import CPSAT_MAX_PAIRS, DEFAULT_WORK_LIMIT, LP_NEWTON_MIN_N
 from marl_irs.assignment.fast import FAST_CHUNK
 from marl_irs.assignment.refine import FAST_REFINE_GAP
 from marl_irs.assignment.wrappers import phases, rates
@@ -90,6 +91,8 @@ __all__ = [
     "Assignment",
     "AssignmentNotProvenWarning",
     "AssignmentTimeLimitWarning",
+    "AssignmentWorkLimitWarning",
+    "DEFAULT_WORK_LIMIT",
     "BOUND_SLACK",
     "CLASS_SWAP_ROUNDS",
     "CPSAT_MAX_PAIRS",

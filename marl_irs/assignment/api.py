@@ -12,13 +12,14 @@ import torch
 from torch import Tensor
 
 from marl_irs.assignment.base import Assignment
-from marl_irs.assignment.exact import solve_exact
+from marl_irs.assignment.exact import DEFAULT_WORK_LIMIT, solve_exact
 from marl_irs.assignment.fast import solve_fast
 from marl_irs.assignment.fixed import solve_fixed
 from marl_irs.channel import served_weight
 from marl_irs.config import REL_GAP_RANGE, ConfigError, check_number
 
-#: time limit of ``method="exact"`` when ``time_limit_s`` is None (seconds, per instance).
+#: former default wall-clock limit of ``method="exact"`` (seconds, per instance); since the
+#: work limit, ``time_limit_s=None`` means no wall-clock limit (kept for callers that name it)
 DEFAULT_TIME_LIMIT_S = 10.0
 METHODS: tuple[str, ...] = ("exact", "fast", "equal", "random")
 #: headroom below the float maximum for the sum of one instance's weights: every bound and
@@ -136,6 +137,7 @@ def solve(
     rel_gap: float = 0.0,
     time_limit_s: float | None = None,
     seed: int | None = None,
+    work_limit: float | None = None,
 ) -> Assignment:
     """Assign every element to one train, maximising the minimum served weight (eq. 9).
 
@@ -145,13 +147,17 @@ def solve(
         method: ``"exact"``, ``"fast"``, ``"equal"`` or ``"random"`` (module docstring).
         rel_gap: ``exact`` stops once ``objective >= bound (1 - rel_gap)`` is certified
             (``0``: proven optimal to ``OPT_RTOL``). Ignored by the other methods.
-        time_limit_s: ``exact`` only: wall-clock limit per instance (default
-            :data:`DEFAULT_TIME_LIMIT_S`). The primal heuristic always finishes (it is
-            polynomial); the search stops at the limit and returns the best assignment with
-            ``optimal=False``, ``status="time_limit"`` and an
+        time_limit_s: ``exact`` only: optional wall-clock limit per instance (default
+            ``None``: none, so the result does not depend on the machine). The primal
+            heuristic always finishes (it is polynomial); the search stops at the limit and
+            returns the best assignment with ``optimal=False``, ``status="time_limit"`` and an
             :class:`AssignmentTimeLimitWarning`. Instances too large for CP-SAT may end
             earlier, unproven: ``status="incomplete"``, :class:`AssignmentNotProvenWarning`.
         seed: ``random``: the generator seed; ``exact``: CP-SAT's random seed.
+        work_limit: ``exact`` only: deterministic budget of each CP-SAT stage (CP-SAT's
+            ``max_deterministic_time``, > 0; default :data:`DEFAULT_WORK_LIMIT`). CP-SAT runs
+            one worker with a fixed seed, so a stop at this limit (``status="work_limit"``,
+            :class:`AssignmentWorkLimitWarning`) happens on the same instances everywhere.
 
     Returns:
         :class:`Assignment` with numpy fields for numpy input and tensors (on the input's
@@ -160,7 +166,8 @@ def solve(
     Raises:
         ValueError: bad shape, ``M > N``, NaN/inf or negative weights, unknown method,
             ``rel_gap`` outside ``[0, 1)`` (the range ``EnvConfig.assignment_rel_gap``
-            accepts), non-positive ``time_limit_s``, a negative or non-integer ``seed``, or
+            accepts), non-positive ``time_limit_s`` or ``work_limit``, a negative or
+            non-integer ``seed``, or
             weights so large that an instance's sum exceeds the float maximum / 1024 (its
             objective and bound would overflow to inf).
     """
@@ -172,6 +179,8 @@ def solve(
             time_limit_s = check_number("time_limit_s", time_limit_s, lo=0.0, lo_open=True)
         if seed is not None:
             seed = check_number("seed", seed, lo=0, integer=True)
+        if work_limit is not None:
+            work_limit = check_number("work_limit", work_limit, lo=0.0, lo_open=True, hi=1e6)
     except ConfigError as e:  # the solver's own errors are ValueErrors, as documented
         raise ValueError(str(e)) from None
     w, is_torch, batched = _check_weights(weights, batched_ok=True)
@@ -180,8 +189,9 @@ def solve(
         return solve_fast(w, is_torch, batched, t0)
     if method in ("equal", "random"):
         return solve_fixed(w, method, is_torch, batched, seed, t0)
-    limit_s = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
-    return solve_exact(w, is_torch, batched, rel_gap, limit_s, seed, t0)
+    limit_s = math.inf if time_limit_s is None else float(time_limit_s)
+    work = DEFAULT_WORK_LIMIT if work_limit is None else float(work_limit)
+    return solve_exact(w, is_torch, batched, rel_gap, limit_s, seed, t0, work)
 
 
 def solve_fast_unchecked(weights: Tensor) -> Assignment:

@@ -25,6 +25,11 @@ class AssignmentTimeLimitWarning(AssignmentNotProvenWarning):
     """The time limit stopped ``method="exact"`` before the requested gap was proven."""
 
 
+class AssignmentWorkLimitWarning(AssignmentNotProvenWarning):
+    """The deterministic work limit stopped ``method="exact"`` before the requested gap was
+    proven (the same instances on every machine)."""
+
+
 @dataclass
 class Assignment:
     """Result of :func:`solve` (numpy arrays for numpy input, tensors for tensor input).
@@ -40,7 +45,8 @@ class Assignment:
         wall_time_s: solver wall time in seconds (whole batch).
         method: the method used.
         status: ``"optimal"``, ``"gap"`` (certified within ``rel_gap``, not proven optimal),
-            ``"time_limit"`` (stopped by the limit before the gap was reached),
+            ``"time_limit"`` (stopped by the wall-clock limit before the gap was reached),
+            ``"work_limit"`` (stopped by the deterministic work limit: machine-independent),
             ``"incomplete"`` (every stage finished without reaching the gap: an instance too
             large for the CP-SAT stage, see ``CPSAT_MAX_PAIRS``), ``"heuristic"``
             (``fast``: no search, gap as reported) or ``"fixed"`` (``equal``/``random``); for a

@@ -70,8 +70,9 @@ def fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
 
     The elements of one IRS carry nearly identical weight vectors (far field). An instance
     whose weights for every train lie within ``FAST_CLASS_RTOL`` (relative) of each other is
-    one class; otherwise consecutive elements whose totals ``sum_m w[n, m]`` differ by less
-    than that form a class (one per UAV in the simulator's element order; at most
+    one class; otherwise runs of consecutive elements whose weights for every train differ by
+    less than that from one element to the next form a class (one per UAV in the
+    simulator's element order; at most
     ``FAST_MAX_CLASSES``, the rest merged into the last). The counts per class and train
     come from the class mean weights (:func:`.counts.class_counts`: exact for one class of
     identical elements, sequential fill and class trades for several), and each class's
@@ -91,10 +92,10 @@ def fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     one_class = _one_class(hmax, hmin)  # every element alike: one IRS
     g = 1
     if not bool(one_class.all()):
-        rs = (w.reshape(b * n, m) @ torch.ones(m, 1, dtype=dt, device=dev)).view(b, n)  # sum_m w
-        jump = (rs[:, 1:] - rs[:, :-1]).abs() > FAST_CLASS_RTOL * torch.maximum(
-            rs[:, 1:], rs[:, :-1]
-        )
+        # a new class where some train's weight jumps by more than FAST_CLASS_RTOL
+        jump = (
+            (w[:, 1:] - w[:, :-1]).abs() > FAST_CLASS_RTOL * torch.maximum(w[:, 1:], w[:, :-1])
+        ).any(-1)
         seg = torch.zeros(b, n, dtype=torch.long, device=dev)
         seg[:, 1:] = jump.cumsum(-1).clamp_max(FAST_MAX_CLASSES - 1)
         seg[one_class] = 0
@@ -142,10 +143,11 @@ def _unblock(x: Tensor, rows: int) -> Tensor:
     return x.movedim(-1, 1).reshape(kb * kc, m)[:rows]
 
 
-def fast_factored(f: WeightFactors) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """``fast`` for instances of one IRS each (one UAV) from the weights' product form
-    ``w = x * head`` (:func:`marl_irs.channel.additive_weight_factors`), without forming
-    ``[K, N, M]``: what :func:`fast_counts` computes for a one-class instance.
+def fast_factored(f: WeightFactors, n_uav: int = 1) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """``fast`` for instances of ``n_uav`` IRSs each from the weights' product form
+    ``w = x * head`` (:func:`marl_irs.channel.additive_weight_factors`, one row per UAV and
+    instance, ``K = B * n_uav``), without forming ``[B, n_uav * N, M]``: what
+    :func:`fast_counts` computes for an instance whose classes are clean (one per UAV).
 
     The class test is :func:`fast_counts`'s, skipped where the channel's deviation bound
     certifies it (``max/min <= e^(2 dev)``; the paper's geometry always), else computed on
@@ -156,10 +158,10 @@ def fast_factored(f: WeightFactors) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     over its block, the difference of two prefix sums: within a row of the array by one small
     matmul with a triangular matrix, across rows in float64.
 
-    Returns ``train_of [K, N]``, served ``[K, M]`` (the same as the multiplied-out weights' to
-    float rounding), the counts per train ``[K, M]`` (float, integral) and whether each
-    instance is one class ``[K]``; the others must be solved
-    on the weights themselves (:func:`solve_fast_unchecked`).
+    Returns ``train_of [B, n_uav * N]``, served ``[B, M]`` (the same as the multiplied-out
+    weights' to float rounding), the counts per UAV and train ``[B, n_uav, M]`` (float,
+    integral) and whether each instance's rows are each one class ``[B]``; the others must
+    be solved on the weights themselves (:func:`solve_fast_unchecked`).
     """
     x, head, dev, rows = f
     kb, nx, ny, m, kc = x.shape
@@ -182,8 +184,13 @@ def fast_factored(f: WeightFactors) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     before = row_cum - row_sum  # sum of the rows before row i
     h64 = head.view(kb, m, kc).to(f64)
     hmean = _unblock(row_cum[:, -1] * h64 / n, rows).to(dt).clamp_min(torch.finfo(dt).tiny)
-    k = count_split(hmean, n)  # [K, M]
-    train_of = blocks_to_trains(k.long().unsqueeze(1), n)
+    b = rows // n_uav
+    if n_uav == 1:
+        k = count_split(hmean, n)  # [K, M]
+    else:
+        cnt = torch.full((b, n_uav), float(n), dtype=dt, device=device)
+        k = class_counts(hmean.view(b, n_uav, m), cnt).view(rows, m)
+    train_of = blocks_to_trains(k.long().view(b, n_uav, m), n * n_uav)
     # served_m = head_m (P_m(end_m) - P_m(start_m)), P_m(p) = sum_{n < p} x[n, m]
     kl = block_rows(k, kc).contiguous()  # [Kb, M, Kc]
     end = kl.cumsum(1)
@@ -194,4 +201,7 @@ def fast_factored(f: WeightFactors) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     )
     pref = torch.where(pts > 0, pref, torch.zeros_like(pref))
     served = _unblock((pref[:, 1] - pref[:, 0]) * h64, rows).to(dt)
-    return train_of, served, k, one_class
+    if n_uav > 1:
+        served = served.view(b, n_uav, m).sum(1)
+        one_class = one_class.view(b, n_uav).all(-1)
+    return train_of, served, k.view(b, n_uav, m), one_class

@@ -147,7 +147,7 @@ def _swap_round(kk: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
     notb = torch.ones(b, m, dtype=torch.bool, device=dev)
     notb[ar, jb] = False
     notb = notb.unsqueeze(1)
-    same = (torch.arange(g, device=dev).view(1, g, 1) == vstar)  # u == v*
+    same = torch.arange(g, device=dev).view(1, g, 1) == vstar  # u == v*
     cands = []
     zero = torch.zeros_like(xmax)
     for yfix in (None, ymax):

@@ -22,6 +22,7 @@ def solve_cpsat(
     rel_gap: float,
     deadline: float,
     seed: int | None,
+    work_limit: float | None = None,
 ) -> tuple[np.ndarray | None, float, str]:
     """Maximise the min over trains on ceil-scaled weights; return (assignment, float bound,
     status).
@@ -29,6 +30,9 @@ def solve_cpsat(
     Weights are capped at ``ub`` (which leaves every assignment's objective unchanged, because
     ``Z <= Z* <= ub``) and scaled by ``s = 2^40 / lb``; ``W = floor(s w) + 1 >= s w``, so for
     every assignment ``Z_int >= s Z`` and CP-SAT's proven bound ``B`` gives ``Z* <= B / s``.
+
+    ``work_limit`` (CP-SAT deterministic seconds): with it, one worker and a fixed seed, so
+    the result does not depend on the machine (``deadline`` may be ``inf``).
     """
     from ortools.sat.python import cp_model  # first import ~1 s, counted against the deadline
 
@@ -70,8 +74,14 @@ def solve_cpsat(
     model.maximize(z)
     solver = cp_model.CpSolver()
     prm = solver.parameters
-    prm.max_time_in_seconds = max(deadline - time.perf_counter(), 1e-3)
-    prm.num_workers = 2 if c * m > 64 else 1
+    if math.isfinite(deadline):
+        prm.max_time_in_seconds = max(deadline - time.perf_counter(), 1e-3)
+    if work_limit is not None:
+        prm.max_deterministic_time = float(work_limit)
+        prm.num_workers = 1
+        prm.random_seed = 0
+    else:
+        prm.num_workers = 2 if c * m > 64 else 1
     prm.relative_gap_limit = max(rel_gap, 0.0)
     if seed is not None:
         prm.random_seed = int(seed) % (2**31)

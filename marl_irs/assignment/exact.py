@@ -17,6 +17,7 @@ from marl_irs.assignment.base import (
     Assignment,
     AssignmentNotProvenWarning,
     AssignmentTimeLimitWarning,
+    AssignmentWorkLimitWarning,
     served_by_train,
 )
 from marl_irs.assignment.bounds import (
@@ -27,7 +28,15 @@ from marl_irs.assignment.bounds import (
     split_bound,
 )
 from marl_irs.assignment.cpsat import solve_cpsat
+from marl_irs.assignment.fast import solve_fast
 from marl_irs.assignment.heuristics import greedy_pick, local_search, realize_counts
+from marl_irs.assignment.multiclass import (
+    MAX_CLASSES,
+    class_bound_cpsat,
+    class_counts_of,
+    class_segments,
+    realize_class_counts,
+)
 from marl_irs.assignment.refine import fast_batched, fast_price
 
 #: CP-SAT is used on at most this many element-train pairs (after merging identical rows).
@@ -35,13 +44,65 @@ CPSAT_MAX_PAIRS = 2_000
 #: ``exact``: from this many elements on, the LP bound comes from :func:`lp_newton` (smoothed
 #: trust-region Newton on the dual) instead of the subgradient steps of :func:`lp_bound`.
 LP_NEWTON_MIN_N = 2_000
+#: default deterministic budget of each CP-SAT stage of ``exact`` (CP-SAT deterministic
+#: seconds, ``max_deterministic_time``): machine-independent, unlike a wall-clock limit
+DEFAULT_WORK_LIMIT = 5.0
+
+
+def _class_stage(
+    w: np.ndarray,
+    t: np.ndarray,
+    lb: float,
+    ub: float,
+    tol: float,
+    rel_gap: float,
+    work: float,
+    deadline: float,
+    seed: int | None,
+    info: dict,
+) -> tuple[np.ndarray, float, float]:
+    """Several classes of alike elements (several UAV-IRSs): the ``fast`` class solution as a
+    warm start, the class-count model's proven bound (:mod:`.multiclass`) and the realisation
+    of its counts, each polished by the local search. Returns the best assignment, its
+    objective and the (possibly lowered) bound."""
+    n, m = w.shape
+    starts = class_segments(w)
+    g = starts.size - 1
+    if g < 2 or g > MAX_CLASSES or lb <= 0:
+        return t, lb, ub
+    info["classes"] = g
+    with torch.no_grad():
+        tf = solve_fast(torch.from_numpy(w), True, False, 0.0).train_of.numpy()
+    target = ub * (1.0 - tol)
+    cands = [tf]
+    for tc in cands:
+        tc = local_search(w, tc, target, deadline, max_iter=40 * m)
+        z = float(served_by_train(w, tc).min())
+        if z > lb:
+            t, lb = tc, z
+    if lb >= ub * (1.0 - tol):
+        return t, lb, ub
+    k0 = class_counts_of(starts, t, m)
+    bc, kc, st = class_bound_cpsat(
+        w, starts, k0, lb, rel_gap, work, deadline - time.perf_counter(), seed
+    )
+    info["class_status"] = st
+    info["class_bound"] = bc
+    ub = min(ub, bc)
+    if kc is not None and lb < ub * (1.0 - tol):
+        tc = realize_class_counts(w, starts, kc)
+        tc = local_search(w, tc, ub * (1.0 - tol), deadline, max_iter=40 * m)
+        z = float(served_by_train(w, tc).min())
+        if z > lb:
+            t, lb = tc, z
+    return t, lb, ub
 
 
 def _solve_exact_one(
-    w: np.ndarray, rel_gap: float, time_limit_s: float, seed: int | None
+    w: np.ndarray, rel_gap: float, time_limit_s: float, seed: int | None, work: float
 ) -> tuple[np.ndarray, float, float, str, dict]:
     t_start = time.perf_counter()
-    deadline = t_start + time_limit_s
+    deadline = t_start + time_limit_s  # inf: no wall-clock limit (deterministic)
     n, m = w.shape
     info: dict = {}
     if m == 1:
@@ -63,6 +124,14 @@ def _solve_exact_one(
         if s2.min() > lb:
             t, served, lb = t2, s2, float(s2.min())
     stage = "bounds"
+    if lb < ub * (1.0 - tol):
+        ub0 = ub
+        t, lb, ub = _class_stage(w, t, lb, ub, tol, rel_gap, work, deadline, seed, info)
+        served = served_by_train(w, t)
+        if "classes" in info:
+            stage = "classes"
+        if ub < ub0 and lb < ub * (1.0 - tol) and "class_status" in info:
+            stage = "classes"
     if (
         lb < ub * (1.0 - tol) and n <= 2000
     ):  # a short local search first: it closes most IRS instances
@@ -100,7 +169,7 @@ def _solve_exact_one(
     if lb < ub * (1.0 - tol) and time.perf_counter() < deadline:
         n_rows = np.unique(np.minimum(w, ub), axis=0).shape[0]
         if n_rows * m <= CPSAT_MAX_PAIRS and ub > 0:
-            tc, bc, st = solve_cpsat(w, t, lb, ub, rel_gap, deadline, seed)
+            tc, bc, st = solve_cpsat(w, t, lb, ub, rel_gap, deadline, seed, work)
             info["cpsat_status"] = st
             stage = "cpsat"
             if tc is not None:
@@ -114,12 +183,13 @@ def _solve_exact_one(
         status = "optimal"
     elif lb >= ub * (1.0 - rel_gap):
         status = "gap"
-    elif time.perf_counter() >= deadline or info.get("cpsat_status") in (
+    elif time.perf_counter() >= deadline:
+        status = "time_limit"  # the wall-clock limit stopped a stage
+    elif info.get("cpsat_status") in ("FEASIBLE", "UNKNOWN") or info.get("class_status") in (
         "FEASIBLE",
         "UNKNOWN",
-        "SKIPPED",
     ):
-        status = "time_limit"  # CP-SAT got all the remaining time
+        status = "work_limit"  # a CP-SAT stage used its deterministic budget
     else:
         status = "incomplete"  # every stage ran to its end (too large for CP-SAT)
     return t, lb, ub, status, info
@@ -131,7 +201,8 @@ _STATUS_RANK = {
     "heuristic": 2,
     "fixed": 2,
     "incomplete": 3,
-    "time_limit": 4,
+    "work_limit": 4,
+    "time_limit": 5,
 }
 
 
@@ -143,9 +214,12 @@ def _to_numpy64(w: Any) -> np.ndarray:
     )
 
 
-def solve_exact(w, is_torch, batched, rel_gap, limit, seed, t0) -> Assignment:
-    """``solve(w, "exact")`` on checked weights, instance by instance (``limit`` seconds each),
-    warning where an instance stopped before ``rel_gap`` was proven."""
+def solve_exact(
+    w, is_torch, batched, rel_gap, limit, seed, t0, work=DEFAULT_WORK_LIMIT
+) -> Assignment:
+    """``solve(w, "exact")`` on checked weights, instance by instance (``limit`` wall-clock
+    seconds each, ``inf`` for none; ``work`` deterministic CP-SAT seconds per stage), warning
+    where an instance stopped before ``rel_gap`` was proven."""
     w64 = _to_numpy64(w)
     ws = w64 if batched else w64[None]
     bsz, n, m = ws.shape
@@ -154,31 +228,14 @@ def solve_exact(w, is_torch, batched, rel_gap, limit, seed, t0) -> Assignment:
     bnd = np.empty(bsz)
     statuses, infos = [], []
     for i in range(bsz):
-        t, lb, ub, st, info = _solve_exact_one(ws[i], rel_gap, limit, seed)
+        t, lb, ub, st, info = _solve_exact_one(ws[i], rel_gap, limit, seed, work)
         ts[i], obj[i], bnd[i] = t, lb, ub
         statuses.append(st)
         infos.append(info)
     served = np.stack([served_by_train(ws[i], ts[i]) for i in range(bsz)])
     opt = obj >= bnd * (1.0 - OPT_RTOL)
     status = max(statuses, key=_STATUS_RANK.__getitem__)
-    if "time_limit" in statuses:
-        k = statuses.count("time_limit")
-        warnings.warn(
-            f"assignment.solve(method='exact'): time limit {limit:g} s reached on {k} of {bsz} "
-            f"instance(s) before rel_gap={rel_gap:g} was proven; returning the best assignment "
-            "found with optimal=False and its bound",
-            AssignmentTimeLimitWarning,
-            stacklevel=3,
-        )
-    elif "incomplete" in statuses:
-        k = statuses.count("incomplete")
-        warnings.warn(
-            f"assignment.solve(method='exact'): rel_gap={rel_gap:g} not proven on {k} of {bsz} "
-            "instance(s) (too large for the CP-SAT stage); returning the best assignment found "
-            "with optimal=False and its bound (see .gap)",
-            AssignmentNotProvenWarning,
-            stacklevel=3,
-        )
+    _warn_unproven(statuses, bsz, rel_gap, limit, work)
     wall = time.perf_counter() - t0
     info = infos[0] if not batched else {"instances": infos}
     return _pack(ts, obj, bnd, opt, served, wall, "exact", status, info, w, is_torch, batched)
@@ -203,3 +260,26 @@ def _pack(
             ts[0], float(obj[0]), float(bnd[0]), bool(opt[0]), wall, method, status, served[0], info
         )
     return Assignment(ts, obj, bnd, opt, wall, method, status, served, info)
+
+
+def _warn_unproven(statuses: list, bsz: int, rel_gap: float, limit: float, work: float) -> None:
+    """One warning for the instances not certified within ``rel_gap`` (all of them counted,
+    ``n_uncertified`` on the warning), of the class of the worst reason."""
+    bad = [s for s in statuses if s in ("time_limit", "work_limit", "incomplete")]
+    if not bad:
+        return
+    k = len(bad)
+    if "time_limit" in bad:
+        cls, why = AssignmentTimeLimitWarning, f"time limit {limit:g} s reached"
+    elif "work_limit" in bad:
+        cls, why = AssignmentWorkLimitWarning, f"deterministic work limit {work:g} reached"
+    else:
+        cls, why = AssignmentNotProvenWarning, "every stage finished (too large for CP-SAT)"
+    msg = (
+        f"assignment.solve(method='exact'): rel_gap={rel_gap:g} not proven on {k} of {bsz} "
+        f"instance(s) ({why}); returning the best assignment found with optimal=False and its "
+        "bound (see .gap)"
+    )
+    warning = cls(msg)
+    warning.n_uncertified = k
+    warnings.warn(warning, stacklevel=4)

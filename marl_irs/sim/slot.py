@@ -48,6 +48,7 @@ def assign(
     rel_gap: float = 0.0,
     seed: int | None = None,
     time_limit_s: float | None = None,
+    work_limit: float | None = None,
     return_served: bool = False,
 ) -> Tensor | tuple[Tensor, Tensor]:
     """``train_of [..., N]`` (long) from :func:`marl_irs.assignment.solve` for weights
@@ -61,6 +62,8 @@ def assign(
     else:
         if method == "exact":
             kw = {"rel_gap": rel_gap, "time_limit_s": time_limit_s}
+            if work_limit is not None:
+                kw["work_limit"] = work_limit
         else:
             kw = {"seed": seed} if method == "random" else {}
         a = solve(flat, method, **kw)
@@ -112,6 +115,7 @@ def slot_rates_and_counts(
         rel_gap=cfg.assignment_rel_gap,
         seed=seed,
         time_limit_s=cfg.assignment_time_limit_s,
+        work_limit=cfg.assignment_work_limit,
         return_served=True,
     )
     if cfg.rate_model == "coherent" and cfg.phase_bits is not None:
@@ -126,33 +130,36 @@ def slot_rates_and_counts(
 def fast_one_uav_slot(
     cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor
 ) -> tuple[Tensor, Tensor, Tensor] | None:
-    """:func:`slot_rates` of one UAV per environment with the ``fast`` assignment and the
-    additive model, from the weights' product form (the batched training default): the
-    channel's per-element factor is reduced where it is computed
-    (:func:`marl_irs.channel.additive_weight_factors`,
-    :func:`marl_irs.assignment.fast_factored`), so the ``[B, N, M]`` weights are never written
-    out and read back. The same rates and assignment as ``solve(channel_weights(...), "fast")``
-    to float rounding (tests/test_sim.py); instances that are not one class (a UAV very close
-    to a train) are solved on their weights. ``None`` where this does not apply (several UAVs,
-    broadcast batches, the far-field channel, small batches, gradients): :func:`slot_rates`
-    then takes the general path. Returns the rates ``[B, M]``, ``train_of [B, N]`` and the
-    elements per train ``[B, 1, M]``.
+    """:func:`slot_rates` with the ``fast`` assignment and the additive model, from the
+    weights' product form (the batched training default), for one or several UAVs per
+    environment: the channel's per-element factor is reduced where it is computed, one row per
+    UAV (:func:`marl_irs.channel.additive_weight_factors`,
+    :func:`marl_irs.assignment.fast_factored`: class counts per UAV and train), so the
+    ``[B, U*N, M]`` weights are never written out and read back. The same rates and
+    assignment as ``solve(channel_weights(...), "fast")`` to float rounding
+    (tests/test_sim.py); instances with a UAV whose elements are not one class (a UAV very
+    close to a train) are solved on their weights. ``None`` where this does not apply
+    (broadcast batches, the far-field channel, small batches, gradients): :func:`slot_rates`
+    then takes the general path. Returns the rates ``[B, M]``, ``train_of [B, U*N]`` and the
+    elements per UAV and train ``[B, U, M]``.
     """
-    if uavs.dim() != 3 or uavs.shape[1] != 1 or bs.dim() != 2 or trains.dim() != 3:
+    if uavs.dim() != 3 or bs.dim() != 2 or trains.dim() != 3:
         return None
     if not (bs.shape[0] == uavs.shape[0] == trains.shape[0]):
         return None
     f = additive_weight_factors(bs, uavs, trains, cfg.channel)
     if f is None:
         return None
-    train_of, served, counts, one_class = fast_factored(f)  # done with f.x before any channel call
-    counts = counts.long().unsqueeze(1)
+    n_uav = uavs.shape[1]
+    # done with f.x before any channel call
+    train_of, served, counts, one_class = fast_factored(f, n_uav)
+    counts = counts.long()
     if not bool(one_class.all()):
         rows = torch.nonzero(~one_class).squeeze(1)
         a = solve_fast_unchecked(channel_weights(cfg, bs[rows], uavs[rows], trains[rows]))
         train_of[rows] = a.train_of
         served[rows] = a.served
-        counts[rows] = elements_per_train(a.train_of, 1, counts.shape[-1])
+        counts[rows] = elements_per_train(a.train_of, n_uav, counts.shape[-1])
     return served, train_of, counts
 
 

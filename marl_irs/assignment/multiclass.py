@@ -1,0 +1,143 @@
+"""The class stage of the ``exact`` method for several classes of alike elements (several
+UAV-IRSs, numpy, one instance): class detection, the class-count model solved by CP-SAT with a
+valid upper model of every class's sorted weights, and the realisation of its counts.
+
+Within one IRS the elements' weights to a train are nearly equal (they differ by the
+near-field spread ``docs/model.md`` bounds); across IRSs they differ by orders of magnitude.
+The decision that matters is how many elements of each class serve each train, ``k[g, m]``.
+For any assignment, the weight class ``g`` gives train ``m`` is at most ``P_gm(k[g, m])``, the
+sum of the class's ``k`` largest weights for ``m``; ``P_gm`` is concave, so it lies below each
+of its tangents ``P_gm(a) + (k - a) d_gm(a)`` (``d`` the ``a``-th largest weight). The class
+model ``max Z`` s.t. ``sum_g (P_gm(a) + (k_gm - a) d_gm) >= Z`` (``a`` the warm start's counts),
+``sum_m k_gm = |g|``, ``k`` integer, is therefore a relaxation of eq. 9: CP-SAT's proven bound
+(on ceil-scaled integers) is a valid upper bound, exact at ``k = a`` and within the weights'
+curvature near it. Its counts are realised element by element (each train takes the class
+elements it values most relative to the others) and polished by the local search; the loss
+of that realisation is bounded by the within-class spread.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from marl_irs.assignment.base import BOUND_SLACK
+
+#: classes: consecutive elements whose weights for every train differ by less than this
+#: (relative) belong to one class (:func:`class_segments`; the ``fast`` rule)
+CLASS_RTOL = 0.05
+#: the class stage runs for at most this many classes
+MAX_CLASSES = 64
+#: integer scale of the class model: the warm-start objective maps to about this value
+#: (rounding error per train <= G / scale, relative)
+_SCALE = float(2**30)
+
+
+def class_segments(w: np.ndarray) -> np.ndarray:
+    """Start index of every class ``[G + 1]`` (with ``N`` appended) of ``w [N, M]``: a new class
+    begins where some train's weight jumps by more than ``CLASS_RTOL`` from one element to the
+    next (the rule of :func:`marl_irs.assignment.classes.fast_counts`)."""
+    a, b = w[1:], w[:-1]
+    jump = (np.abs(a - b) > CLASS_RTOL * np.maximum(a, b)).any(-1)
+    return np.concatenate([[0], np.flatnonzero(jump) + 1, [w.shape[0]]])
+
+
+def class_counts_of(starts: np.ndarray, t: np.ndarray, m: int) -> np.ndarray:
+    """Counts ``[G, M]``: how many elements of each class ``train_of = t`` gives each train."""
+    g = starts.size - 1
+    cls = np.repeat(np.arange(g), np.diff(starts))
+    out = np.zeros((g, m), dtype=np.int64)
+    np.add.at(out, (cls, t), 1)
+    return out
+
+
+def class_bound_cpsat(
+    w: np.ndarray,
+    starts: np.ndarray,
+    k0: np.ndarray,
+    lb: float,
+    rel_gap: float,
+    work_limit: float,
+    time_limit_s: float,
+    seed: int | None,
+) -> tuple[float, np.ndarray | None, str]:
+    """The class model (module docstring) by CP-SAT, warm-started at the counts ``k0 [G, M]``
+    whose tangents define it. Returns a valid upper bound on eq. 9's optimum for ``w``
+    (``inf`` if CP-SAT proved nothing), CP-SAT's best counts ``[G, M]`` (or ``None``) and its
+    status. One worker, a fixed seed and a deterministic-time limit (``work_limit``, CP-SAT's
+    ``max_deterministic_time``): the same result on every machine unless ``time_limit_s``
+    (wall clock, ``inf`` for none) stops it first."""
+    from ortools.sat.python import cp_model
+
+    g, m = k0.shape
+    sizes = np.diff(starts)
+    tang_c = np.zeros((g, m))
+    tang_d = np.zeros((g, m))
+    for c in range(g):
+        part = -np.sort(-w[starts[c] : starts[c + 1]], axis=0)  # [n_c, M] descending
+        pref = np.concatenate([np.zeros((1, m)), np.cumsum(part, 0)], 0)
+        a = k0[c]
+        d = part[np.minimum(a, sizes[c] - 1), np.arange(m)]
+        tang_d[c] = d
+        tang_c[c] = np.maximum(pref[a, np.arange(m)] - a * d, 0.0)
+    s = _SCALE / max(lb, 1e-300)
+    ci = np.ceil(tang_c * s).astype(np.int64)
+    di = np.ceil(tang_d * s).astype(np.int64)
+    if not (np.isfinite(tang_c * s).all() and np.abs(ci).max() < 2**50 and di.max() < 2**50):
+        return math.inf, None, "SKIPPED"
+    model = cp_model.CpModel()
+    k = [[model.new_int_var(0, int(sizes[c]), "") for _ in range(m)] for c in range(g)]
+    for c in range(g):
+        model.add(sum(k[c]) == int(sizes[c]))
+        for j in range(m):
+            model.add_hint(k[c][j], int(k0[c, j]))
+    zmax = int((ci + di * sizes[:, None]).sum(0).min())
+    z = model.new_int_var(0, max(zmax, 0), "Z")
+    for j in range(m):
+        model.add(
+            cp_model.LinearExpr.weighted_sum(
+                [k[c][j] for c in range(g)], [int(v) for v in di[:, j]]
+            )
+            + int(ci[:, j].sum())
+            >= z
+        )
+    model.maximize(z)
+    solver = cp_model.CpSolver()
+    prm = solver.parameters
+    prm.num_workers = 1
+    prm.max_deterministic_time = float(work_limit)
+    if math.isfinite(time_limit_s):
+        prm.max_time_in_seconds = max(time_limit_s, 1e-3)
+    prm.relative_gap_limit = max(0.25 * rel_gap, 0.0)
+    prm.random_seed = 0 if seed is None else int(seed) % (2**31)
+    st = solver.solve(model)
+    name = solver.status_name(st)
+    if st not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        return math.inf, None, name
+    kv = np.array([[solver.value(k[c][j]) for j in range(m)] for c in range(g)], dtype=np.int64)
+    bound = float(solver.best_objective_bound) / s * (1.0 + BOUND_SLACK)
+    return bound, kv, name
+
+
+def realize_class_counts(w: np.ndarray, starts: np.ndarray, kk: np.ndarray) -> np.ndarray:
+    """``train_of [N]`` that gives each train ``kk[g, m]`` elements of class ``g``: within a
+    class, trains in increasing order of count take the elements they value most relative to
+    the class mean (``w[n, m] / mean_g w[:, m]`` minus the element's mean of that over the
+    trains), so that elements good for every train (a stronger BS hop) are shared out."""
+    t = np.empty(w.shape[0], dtype=np.int64)
+    for c in range(starts.size - 1):
+        lo, hi = int(starts[c]), int(starts[c + 1])
+        wc = w[lo:hi]
+        rel = wc / np.maximum(wc.mean(0), 1e-300)
+        score = rel - rel.mean(1, keepdims=True)
+        free = np.ones(hi - lo, dtype=bool)
+        for j in np.argsort(kk[c], kind="stable"):
+            need = int(kk[c, j])
+            if need == 0:
+                continue
+            idx = np.flatnonzero(free)
+            pick = idx[np.argsort(-score[idx, j], kind="stable")[:need]]
+            t[lo + pick] = j
+            free[pick] = False
+    return t

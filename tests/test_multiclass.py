@@ -1,0 +1,152 @@
+"""Several classes of alike elements (several UAV-IRSs): the exact method against brute force,
+the class model's bound, the multi-UAV product-form slot against the per-element path, the
+deterministic work limit and its errors."""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from marl_irs import assignment as A
+from marl_irs.assignment.multiclass import class_bound_cpsat, class_segments
+from marl_irs.channel import element_weights, served_weight
+from marl_irs.envs import build_config
+from marl_irs.sim import Simulator, channel_weights
+from marl_irs.sim.slot import fast_one_uav_slot
+
+
+def brute_force(w: np.ndarray) -> float:
+    n, m = w.shape
+    best = -1.0
+    for t in itertools.product(range(m), repeat=n):
+        s = np.zeros(m)
+        np.add.at(s, list(t), w[np.arange(n), list(t)])
+        best = max(best, s.min())
+    return best
+
+
+def class_instance(rng, sizes, m, spread):
+    """Classes of ``sizes`` elements: a class vector (across classes up to 30x apart) times
+    ``1 + spread * U(-1, 1)`` per element and train."""
+    rows = []
+    for c in sizes:
+        base = rng.uniform(0.03, 1.0, m) * rng.uniform(0.1, 1.0)
+        rows.append(base * (1.0 + spread * rng.uniform(-1, 1, (c, m))))
+    return np.concatenate(rows)
+
+
+CASES = [((2, 3), 2), ((3, 2, 4), 2), ((2, 2, 2), 3), ((4, 3), 3), ((3, 3, 3), 2)]
+
+
+@pytest.mark.parametrize("spread", [1e-3, 0.3])
+@pytest.mark.parametrize("sizes,m", CASES)
+def test_exact_equals_brute_force_on_classes(sizes, m, spread):
+    """Near-identical (1e-3) and widely spread (30 %) classes: exact = brute force, proven;
+    fast <= exact <= its bound; fast's bound >= the optimum; float32 and batches too."""
+    rng = np.random.default_rng(hash((sizes, m, spread)) % 2**32)
+    for _ in range(3):
+        w = class_instance(rng, sizes, m, spread)
+        opt = brute_force(w)
+        ex = A.solve(w, rel_gap=0.0)
+        assert ex.optimal and ex.objective == pytest.approx(opt, rel=1e-9)
+        assert ex.bound >= opt * (1 - 1e-12)
+        fa = A.solve(w, "fast")
+        assert fa.objective <= opt * (1 + 1e-12) and fa.bound >= opt * (1 - 1e-12)
+        f32 = A.solve(torch.from_numpy(w).float(), "fast")
+        assert float(f32.objective) <= opt * (1 + 1e-5) and float(f32.bound) >= opt * (1 - 1e-5)
+        batch = A.solve(torch.from_numpy(np.stack([w, w[::-1].copy()])), rel_gap=0.0)
+        assert bool(batch.optimal.all())
+        assert float(batch.objective[0]) == pytest.approx(opt, rel=1e-9)
+        assert float(batch.objective[1]) == pytest.approx(brute_force(w[::-1]), rel=1e-9)
+
+
+@pytest.mark.parametrize("sizes,m", CASES)
+def test_class_model_bound_is_valid(sizes, m):
+    """The class-count model's bound (tangents of the sorted class weights at any warm-start
+    counts) is never below the brute-force optimum, also with spread classes."""
+    rng = np.random.default_rng(7 + len(sizes) * m)
+    for spread in (1e-3, 0.3):
+        w = class_instance(rng, sizes, m, spread)
+        opt = brute_force(w)
+        starts = np.concatenate([[0], np.cumsum(sizes)])
+        for _ in range(3):
+            k0 = np.stack([rng.multinomial(c, np.ones(m) / m) for c in sizes])
+            bound, counts, status = class_bound_cpsat(w, starts, k0, opt, 0.0, 5.0, np.inf, 0)
+            assert status == "OPTIMAL"
+            assert bound >= opt * (1 - 1e-12)
+            assert (counts.sum(1) == np.array(sizes)).all()
+
+
+def test_class_segments_follow_the_uavs():
+    """Elements of 3 UAVs (paper channel): 3 classes at the UAV boundaries."""
+    bs = torch.tensor([550.0, 350.0, 0.0], dtype=torch.float64)
+    uavs = torch.tensor([[200.0, 300, 100], [600, 500, 200], [900, 100, 300]], dtype=torch.float64)
+    trains = torch.tensor([[0.0, 0, 0], [800, -10, 0], [1500, 0, 0]], dtype=torch.float64)
+    wt = element_weights(bs, uavs, trains).numpy()
+    assert class_segments(wt).tolist() == [0, 100, 200, 300]
+
+
+def test_exact_is_deterministic_and_certifies_several_uavs():
+    """Paper-like weights of 2 and 4 UAVs: exact (rel_gap 1e-3, no wall-clock limit) certifies
+    and gives the same assignment on a second call."""
+    cfg = build_config(n_uav=4, n_train=8)
+    sim = Simulator(cfg, 3, seed=3, executor="torch")
+    g = torch.Generator().manual_seed(3)
+    for _ in range(2):
+        sim.step(torch.rand(3, 4, 3, generator=g) * 2 - 1)
+    tpos, _ = sim.train_kinematics()
+    w = channel_weights(cfg, sim.bs, sim.uav, tpos).double()
+    a = A.solve(w, rel_gap=1e-3)
+    b = A.solve(w, rel_gap=1e-3)
+    assert torch.equal(a.train_of, b.train_of) and torch.equal(a.objective, b.objective)
+    assert bool((a.gap <= 1e-3).all()), a.gap
+    served = served_weight(w, a.train_of)
+    assert torch.allclose(served.amin(-1), a.objective, rtol=1e-12)
+    fast = A.solve(w, "fast")
+    assert bool((fast.objective <= a.bound * (1 + 1e-12)).all())
+
+
+def test_work_limit_errors_and_warning():
+    w = np.random.default_rng(0).random((12, 3))
+    for bad in (0.0, -1.0, float("nan"), True, "5"):
+        with pytest.raises(ValueError, match="work_limit"):
+            A.solve(w, work_limit=bad)
+    # random weights at a tiny budget: not proven, one warning counting the instances
+    wr = np.random.default_rng(1).random((2, 60, 6))
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        r = A.solve(wr, rel_gap=0.0, work_limit=1e-4)
+    nots = [x for x in rec if issubclass(x.category, A.AssignmentNotProvenWarning)]
+    if not bool(np.all(r.optimal)):
+        assert len(nots) == 1
+        assert nots[0].message.n_uncertified == int((~np.asarray(r.optimal)).sum())
+        assert r.status in ("work_limit", "incomplete")
+
+
+@pytest.mark.parametrize("n_uav,n_train", [(2, 4), (3, 5)])
+def test_multi_uav_product_form_slot_agrees(n_uav, n_train):
+    """The N-UAV fast slot from the product form (no [B, U*N, M] weights) against
+    solve(channel_weights(...), "fast"): the same min rate to float rounding on nearly every
+    instance (the class means are rounded differently, so a trade can tie-break otherwise),
+    and its served rates are those of its own assignment everywhere."""
+    cfg = build_config(n_uav=n_uav, n_train=n_train)
+    b = 256
+    sim = Simulator(cfg, b, seed=5, executor="torch")
+    g = torch.Generator().manual_seed(5)
+    for _ in range(3):
+        sim.step(torch.rand(b, n_uav, 3, generator=g) * 2 - 1)
+    tpos, _ = sim.train_kinematics()
+    out = fast_one_uav_slot(cfg, sim.bs, sim.uav, tpos)
+    assert out is not None
+    rates, train_of, counts = out
+    w = channel_weights(cfg, sim.bs, sim.uav, tpos)
+    ref = A.solve(w, "fast")
+    own = served_weight(w.double(), train_of)
+    assert torch.allclose(rates.double(), own, rtol=1e-5)
+    assert counts.shape == (b, n_uav, n_train) and bool((counts.sum(-1) == 100).all())
+    close = ((rates.amin(-1) / ref.objective) - 1).abs() <= 1e-5
+    assert float(close.double().mean()) >= 0.97
