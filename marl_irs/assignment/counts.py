@@ -130,7 +130,11 @@ def _swap_round(kk: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
     kb = kk.gather(2, col)  # [B, G, 1]: class counts on b
     # v*(a): class on b giving a the most per unit b loses: max h_va / h_vb over kk[v, b] > 0
     eff = (h / hb.clamp_min(tiny)).masked_fill(kb <= 0, -1.0)  # [B, G, M]
-    vstar = eff.argmax(1, keepdim=True)  # [B, 1, M]
+    # the first class attaining the maximum (arg-reductions over a short middle dimension are
+    # slow on CPU: a rank trick instead)
+    emax = eff.amax(1, keepdim=True)
+    rank = torch.arange(g, 0, -1, device=dev, dtype=eff.dtype).view(1, g, 1)
+    vstar = (g - ((eff == emax) * rank).amax(1, keepdim=True)).long().clamp_max(g - 1)  # [B,1,M]
     hva = h.gather(1, vstar)  # [B, 1, M]
     hvb = hb.squeeze(-1).gather(1, vstar.squeeze(1)).unsqueeze(1)  # [B, 1, M]
     ymax = kb.squeeze(-1).gather(1, vstar.squeeze(1)).unsqueeze(1)  # [B, 1, M]

@@ -3,6 +3,7 @@ the objective meets the bound (or ``rel_gap`` / the time limit stops it)."""
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from typing import Any
@@ -189,7 +190,9 @@ def _solve_exact_one(
         "FEASIBLE",
         "UNKNOWN",
     ):
-        status = "work_limit"  # a CP-SAT stage used its deterministic budget
+        # a CP-SAT stage stopped at a limit: its budget, or (when one is set) the clock, which
+        # CP-SAT can stop at a little before the deadline
+        status = "work_limit" if deadline == math.inf else "time_limit"
     else:
         status = "incomplete"  # every stage ran to its end (too large for CP-SAT)
     return t, lb, ub, status, info
