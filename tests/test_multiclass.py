@@ -75,7 +75,9 @@ def test_class_model_bound_is_valid(sizes, m):
         starts = np.concatenate([[0], np.cumsum(sizes)])
         for _ in range(3):
             k0 = np.stack([rng.multinomial(c, np.ones(m) / m) for c in sizes])
-            bound, counts, status = class_bound_cpsat(w, starts, k0, opt, 0.0, 5.0, np.inf, 0)
+            bound, counts, status = class_bound_cpsat(
+                w, starts, k0, opt, w.sum(0).min(), 0.0, 5.0, np.inf, 0
+            )
             assert status == "OPTIMAL"
             assert bound >= opt * (1 - 1e-12)
             assert (counts.sum(1) == np.array(sizes)).all()

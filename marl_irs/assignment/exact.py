@@ -85,14 +85,14 @@ def _class_stage(
         return t, lb, ub
     k0 = class_counts_of(starts, t, m)
     bc, kc, st = class_bound_cpsat(
-        w, starts, k0, lb, rel_gap, work, deadline - time.perf_counter(), seed
+        w, starts, k0, lb, ub, rel_gap, work, deadline - time.perf_counter(), seed
     )
     info["class_status"] = st
     info["class_bound"] = bc
     ub = min(ub, bc)
     if kc is not None and lb < ub * (1.0 - tol):
         tc = realize_class_counts(w, starts, kc)
-        tc = local_search(w, tc, ub * (1.0 - tol), deadline, max_iter=40 * m)
+        tc = local_search(w, tc, ub * (1.0 - tol), deadline, max_iter=400 * m)
         z = float(served_by_train(w, tc).min())
         if z > lb:
             t, lb = tc, z

@@ -57,13 +57,18 @@ def class_bound_cpsat(
     starts: np.ndarray,
     k0: np.ndarray,
     lb: float,
+    ub: float,
     rel_gap: float,
     work_limit: float,
     time_limit_s: float,
     seed: int | None,
 ) -> tuple[float, np.ndarray | None, str]:
     """The class model (module docstring) by CP-SAT, warm-started at the counts ``k0 [G, M]``
-    whose tangents define it. Returns a valid upper bound on eq. 9's optimum for ``w``
+    whose tangents define it, on the weights capped at the known bound ``ub`` (which leaves
+    the optimum unchanged: an element worth more than ``ub`` lifts its train past the optimum
+    alone, so capping it keeps that train there; and it keeps an element far stronger than
+    the others, a UAV next to a train, from giving the tangents a large offset at ``k = 0``).
+    Returns a valid upper bound on eq. 9's optimum for ``w``
     (``inf`` if CP-SAT proved nothing), CP-SAT's best counts ``[G, M]`` (or ``None``) and its
     status. One worker, a fixed seed and a deterministic-time limit (``work_limit``, CP-SAT's
     ``max_deterministic_time``): the same result on every machine unless ``time_limit_s``
@@ -72,6 +77,7 @@ def class_bound_cpsat(
 
     g, m = k0.shape
     sizes = np.diff(starts)
+    w = np.minimum(w, ub)
     tang_c = np.zeros((g, m))
     tang_d = np.zeros((g, m))
     for c in range(g):
@@ -109,7 +115,7 @@ def class_bound_cpsat(
     prm.max_deterministic_time = float(work_limit)
     if math.isfinite(time_limit_s):
         prm.max_time_in_seconds = max(time_limit_s, 1e-3)
-    prm.relative_gap_limit = max(0.25 * rel_gap, 0.0)
+    prm.relative_gap_limit = max(0.1 * rel_gap, 0.0)
     prm.random_seed = 0 if seed is None else int(seed) % (2**31)
     st = solver.solve(model)
     name = solver.status_name(st)
