@@ -46,7 +46,7 @@ channel:
   tx_power_dbm: 10.0      # BS transmit power p (paper 10 dBm)
   noise_power_dbm: -100.0 # noise power sigma^2 (paper -100 dBm)
   bandwidth_hz: 20.0e6    # bandwidth B (paper 20 MHz)
-  rho0_db: -20.0          # path gain at d0 (eq. 4, paper -20 dB)
+  rho0_db: -20.0          # path gain at d0 (eq. 4, paper -20 dB); null = free space (lambda / 4 pi d0)^2 (-56 dB at 2 cm)
   d0_m: 1.0               # reference distance (paper 1 m)
   delta_bu: 2.6           # path-loss exponent BS -> UAV (paper 2.6)
   delta_ut: 2.8           # path-loss exponent UAV -> train (paper 2.8)
@@ -56,6 +56,8 @@ channel:
   pathloss: paper         # paper (eq. 4) | tang (Tang et al., IEEE TWC 2021, free space per cell)
   gain_tx_dbi: 0.0        # BS antenna gain Gt (tang only)
   gain_rx_dbi: 0.0        # train antenna gain Gr (tang only)
+  cell_gain: pattern      # tang cell gain G: pattern (2 (q + 1) = 8) | aperture (min(8, 4 pi dx dy / lambda^2))
+  multiuser: multicast    # band sharing: multicast (full B each, the paper) | orthogonal (B/M, power split) | orthogonal_full_power (B/M, SNR x M)
   far_field: false        # true: all elements of a UAV at its centre (fast path, error bound in docs/model.md)
   min_dist_m: 0.001       # distances clamped below at this value (zero distance stays finite)
 

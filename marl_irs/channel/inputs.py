@@ -17,6 +17,15 @@ def resolve_params(params: ChannelParams | None) -> ChannelParams:
     return params
 
 
+def resolve_for_trains(params: ChannelParams | None, trains: Tensor) -> ChannelParams:
+    """:func:`resolve_params`, then one train's share of the band for the ``M`` trains of
+    ``trains [..., M, 3]`` (:meth:`ChannelParams.for_trains`; ``multicast``: unchanged)."""
+    p = resolve_params(params)
+    if p.multiuser == "multicast" or not isinstance(trains, Tensor) or trains.dim() < 2:
+        return p  # malformed trains: check_inputs names the problem
+    return p.for_trains(trains.shape[-2])
+
+
 def check_inputs(bs: Tensor, uavs: Tensor, trains: Tensor) -> None:
     """Raise unless ``bs [..., 3]``, ``uavs [..., U, 3]`` and ``trains [..., M, 3]`` are
     floating-point tensors of one dtype."""

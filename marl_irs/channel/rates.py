@@ -7,7 +7,7 @@ import math
 import torch
 from torch import Tensor
 
-from marl_irs.channel.inputs import resolve_params
+from marl_irs.channel.inputs import resolve_for_trains, resolve_params
 from marl_irs.channel.phases import element_phases, los_phase
 from marl_irs.channel.weights import element_weights
 from marl_irs.config import RATE_MODELS, ChannelParams
@@ -31,9 +31,21 @@ def served_weight(weights: Tensor, train_of: Tensor) -> Tensor:
     return out.scatter_add(-1, idx, picked)
 
 
-def coherent_rate(amplitude_sum: Tensor, params: ChannelParams | None = None) -> Tensor:
-    """``B log2(1 + S^2)`` for a (magnitude of a) coherent amplitude sum ``S >= 0``."""
+def coherent_rate(
+    amplitude_sum: Tensor, params: ChannelParams | None = None, n_train: int | None = None
+) -> Tensor:
+    """``B log2(1 + S^2)`` for a (magnitude of a) coherent amplitude sum ``S >= 0``.
+
+    The one place a coherent SNR becomes a rate. With ``params.multiuser`` orthogonal the
+    ``n_train`` trains (default: ``amplitude_sum.shape[-1]``, one sum per train) share the
+    band: ``(B/M) log2(1 + S^2)``, ``S`` the amplitude sum in the train's share (as
+    :func:`element_weights` of the same ``params`` gives it: its SNR already carries the
+    share's factor ``c`` of :meth:`ChannelParams.band_share`).
+    """
     p = resolve_params(params)
+    if p.multiuser != "multicast":
+        m = amplitude_sum.shape[-1] if n_train is None else n_train
+        p = p.for_trains(m)
     tiny = torch.finfo(amplitude_sum.dtype).tiny
     log_snr = 2.0 * torch.log(amplitude_sum.clamp_min(tiny))
     rate = torch.nn.functional.softplus(log_snr) * (p.bandwidth_hz / math.log(2.0))
@@ -68,7 +80,7 @@ def train_rates(
     ``additive``: eq. 9. ``coherent``: each element co-phases its train; with ``phase_bits``
     the phases are quantised and ``R_m = B log2(1 + |sum_n i[n,m] a[n,m] e^{j(psi+theta)}|^2)``.
     """
-    p = resolve_params(params)
+    p = resolve_for_trains(params, trains)
     weights = element_weights(bs, uavs, trains, p, model)
     if model == "additive" or phase_bits is None:
         return rates_from_weights(weights, train_of, p, model)

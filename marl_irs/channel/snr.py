@@ -6,7 +6,7 @@ from torch import Tensor
 
 from marl_irs.channel.centre import LOG_CEIL, LOG_FLOOR, small_part
 from marl_irs.channel.exact import exact_exponent, far_to_logical, to_logical
-from marl_irs.channel.inputs import needs_grad, resolve_params
+from marl_irs.channel.inputs import needs_grad, resolve_for_trains, resolve_params
 from marl_irs.config import ChannelParams
 
 
@@ -28,9 +28,10 @@ def log_element_snr(
 
     Returns:
         ``[..., U*N, M]``, elements numbered UAV by UAV, ``n = i * ny + j`` within a UAV.
-        Entries are in ``[LOG_FLOOR, LOG_CEIL]``.
+        Entries are in ``[LOG_FLOOR, LOG_CEIL]``. With ``params.multiuser`` orthogonal it is the
+        SNR in the train's share of the band (:meth:`ChannelParams.for_trains`).
     """
-    p = resolve_params(params)
+    p = resolve_for_trains(params, trains)
     sm = small_part(bs, uavs, trains, p)
     dtype = uavs.dtype
     if p.far_field:

@@ -21,7 +21,7 @@ from marl_irs.channel.exact import (
     output_buffer,
     to_logical,
 )
-from marl_irs.channel.inputs import needs_grad, resolve_params
+from marl_irs.channel.inputs import needs_grad, resolve_for_trains
 from marl_irs.config import RATE_MODELS, ChannelParams
 
 #: largest far-field deviation bound (in log g) for which exp(e) is formed as a product
@@ -52,6 +52,8 @@ def element_weights(
     The public contract. ``model="additive"`` (the paper's eq. 9) gives the element rates
     ``R[n, m] = B log2(1 + g[n, m])`` in bit/s; ``model="coherent"`` gives the amplitudes
     ``a[n, m] = sqrt(g[n, m])`` whose in-phase sum sets the train SNR (DESIGN.md §2).
+    With ``params.multiuser`` orthogonal, ``B`` and ``g`` are those of a train's share of the
+    band (``R[n, m] = (B/M) log2(1 + c g[n, m])``, :meth:`ChannelParams.for_trains`).
 
     Accuracy: float32 results are within ~1e-6 (relative) of float64 ones. ``log(1 + g)`` is
     evaluated exactly at each UAV's centre and scaled per element when that is exact to the
@@ -71,7 +73,7 @@ def element_weights(
     """
     if model not in RATE_MODELS:
         raise ValueError(f"model = {model!r} is not allowed: choose one of {list(RATE_MODELS)}")
-    p = resolve_params(params)
+    p = resolve_for_trains(params, trains)
     sm = small_part(bs, uavs, trains, p)
     dtype = uavs.dtype
     to_rate = p.bandwidth_hz / math.log(2.0)
@@ -178,7 +180,7 @@ def additive_weight_factors(
     channel, gradients, fewer than :data:`BATCH_INNER_MIN_ROWS` rows, or SNRs at which
     ``log(1 + g)`` is not linear across the array (:func:`_linear_centre`).
     """
-    p = resolve_params(params)
+    p = resolve_for_trains(params, trains)
     if p.far_field or needs_grad(bs, uavs, trains):
         return None
     sm = small_part(bs, uavs, trains, p)
