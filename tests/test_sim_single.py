@@ -9,12 +9,16 @@ import numpy as np
 import pytest
 import torch
 
+import marl_irs.sim.single as single
 from marl_irs.assignment import count_split, solve
+from marl_irs.assignment.counts import class_counts
+from marl_irs.assignment.counts import fill_class as fill_class_torch
 from marl_irs.channel import ChannelParams, element_weights
 from marl_irs.config import EnvConfig
 from marl_irs.envs import IRSUAVParallelEnv, build_config
 from marl_irs.sim import Simulator
-from marl_irs.sim.single import fill_class
+from marl_irs.sim.single import class_counts_np, fill_class, fill_levels
+from marl_irs.sim.slot import slot_rates
 
 SMALL = {"nx": 3, "ny": 3}
 
@@ -143,11 +147,11 @@ CONFIGS = [
 )
 def test_rollouts_match_torch_executor(kw):
     """Same seed and actions (many outside [-1, 1], NaN): the numpy and torch executors give
-    the same trajectories, rates, rewards and flags over two episodes. One UAV with ``fast``
-    (computed in numpy) agrees to float rounding; the slots it delegates to the torch core are
-    the torch core's exactly."""
+    the same trajectories, rates, rewards and flags over two episodes. ``fast`` (computed in
+    numpy, one or several UAVs) agrees to float rounding; the slots it delegates to the torch
+    core are the torch core's exactly."""
     cfg = build_config(horizon=20, **kw)
-    own = cfg.n_uav == 1 and cfg.assignment == "fast" and cfg.phase_bits is None
+    own = cfg.assignment == "fast" and cfg.phase_bits is None
     a = Simulator(cfg, 1, seed=4, executor="torch", record_paths=True)
     b = Simulator(cfg, 1, seed=4, executor="numpy", record_paths=True)
     assert (a.executor, b.executor) == ("torch", "numpy")
@@ -237,3 +241,142 @@ def test_parallel_env_executors_agree_and_stay_finite():
             if k < 400:
                 envs[1].reset()
     assert int(envs[0].sim.episode[0]) >= 150
+
+
+def _class_instances(rng, n: int, dt):
+    """Random class weights ``h [G, M]`` and sizes for 2, 3, 4 and 8 classes: spread classes,
+    near-identical ones (relative 1e-9 apart) and weights on a coarse grid (exact ties)."""
+    for i in range(n):
+        g, m = (2, 3, 4, 8)[i % 4], int(rng.integers(1, 9))
+        h = rng.uniform(0.1, 1, (1, m)) * rng.uniform(0.2, 5, (g, 1)) * rng.uniform(0.5, 2, (g, m))
+        if i % 5 == 1:
+            h = np.round(h * 4) / 4 + 0.25  # exact ties between trains and classes
+        elif i % 5 == 2:
+            h = h[:1] * (1 + 1e-9 * rng.standard_normal((g, m)))  # near-identical classes
+        yield h.astype(dt), rng.integers(1, 120, g)
+
+
+@pytest.mark.parametrize("dt", [np.float64, np.float32])
+def test_class_counts_np_equals_torch_class_counts(dt):
+    """On 400 random instances (2-8 classes, ties, near-ties) the numpy counts are torch's
+    class_counts exactly, rows sum to the class sizes, and the trades never lower the
+    sequential fill's objective."""
+    rng = np.random.default_rng(7)
+    for h, cnt in _class_instances(rng, 400, dt):
+        ref = class_counts(torch.from_numpy(h)[None], torch.from_numpy(cnt.astype(dt))[None])
+        got = class_counts_np(h, cnt)
+        assert got.dtype == np.int64 and (got >= 0).all()
+        np.testing.assert_array_equal(got.sum(1), cnt)
+        np.testing.assert_array_equal(got, ref[0].numpy().astype(np.int64))
+        acc = torch.zeros(1, h.shape[1], dtype=torch.float64)
+        for j in range(h.shape[0]):  # the sequential fill alone, in float64
+            hj = torch.from_numpy(h[j : j + 1].astype(np.float64))
+            acc = (
+                acc
+                + fill_class_torch(acc, hj, torch.tensor([float(cnt[j])], dtype=torch.float64)) * hj
+            )
+        assert (got * h.astype(np.float64)).sum(0).min() >= float(acc.min()) * (1 - 1e-6)
+
+
+def test_fill_levels_is_torch_fill_class_and_optimal():
+    """From non-zero train levels: torch's fill_class counts, and by enumeration the best
+    max-min ``min_m (s_m + k_m h_m)`` on small instances."""
+    rng = np.random.default_rng(3)
+    shrink = 1.0 - 16.0 * float(np.finfo(np.float64).eps)
+    for i in range(300):
+        m = int(rng.integers(1, 5))
+        n = int(rng.integers(1, 14))
+        h = rng.uniform(0.1, 2.0, m)
+        s = rng.uniform(0.0, 3.0, m) * (i % 3 > 0)  # a third from empty trains
+        k = fill_levels(s.tolist(), h.tolist(), n, shrink)
+        ref = fill_class_torch(
+            torch.from_numpy(s)[None],
+            torch.from_numpy(h)[None],
+            torch.tensor([float(n)], dtype=torch.float64),
+        )
+        assert k == ref[0].long().tolist() and sum(k) == n
+        best = max(
+            min(sj + c * x for sj, c, x in zip(s, cs, h))
+            for cs in itertools.product(range(n + 1), repeat=m)
+            if sum(cs) == n
+        )
+        assert min(sj + c * x for sj, c, x in zip(s, k, h)) == pytest.approx(best, rel=1e-12)
+
+
+def _count_fallbacks(monkeypatch) -> list:
+    """Record every slot the numpy executor hands to the torch slot."""
+    calls: list = []
+    torch_slot = single.slot_rates
+
+    def counting(*args, **kw):
+        calls.append(1)
+        return torch_slot(*args, **kw)
+
+    monkeypatch.setattr(single, "slot_rates", counting)
+    return calls
+
+
+@pytest.mark.parametrize("n_uav", [2, 3, 4])
+@pytest.mark.parametrize("model", ["additive", "coherent"])
+def test_multi_uav_slot_equals_torch_slot(n_uav, model, monkeypatch):
+    """Random states with several UAVs in the band. On the kernels' own weights the numpy
+    assignment is torch's ``fast`` exactly (train_of; served to float rounding). Against the
+    torch slot (marl_irs.sim.slot.slot_rates, its own channel): the same train_of and rates to
+    float rounding wherever the elements per (UAV, train) agree: everywhere in float64, all
+    but at most one of 40 states in float32, where the two channels' weights (4e-7 apart)
+    send the trades' local search another way at a near-tie; the numpy path takes most
+    states (the rest, e.g. a UAV right above a train, go to the torch slot)."""
+    calls = _count_fallbacks(monkeypatch)
+    g = torch.Generator().manual_seed(11 + n_uav)
+    for dtype, rtol in ((torch.float64, 1e-9), (torch.float32, 2e-5)):
+        cfg = build_config(n_uav=n_uav, n_train=2 * n_uav, rate_model=model)
+        ex = Simulator(cfg, 1, seed=0, dtype=dtype, executor="numpy").single
+        assert ex.numpy_slot
+        calls.clear()
+        n, differ = 40, 0
+        for bs, uav, tr in _geometry(g, n, n_uav, cfg.n_train, dtype):
+            uav[:, 2] = uav[:, 2].clamp(cfg.uav.l_min_m, cfg.uav.l_max_m)
+            wt = ex.weights_t(bs.numpy(), uav.numpy(), tr.numpy())
+            own = ex.assign_classes(wt)
+            if own is not None:
+                a = solve(torch.from_numpy(np.ascontiguousarray(wt.T)), "fast")
+                np.testing.assert_array_equal(own[0], a.train_of.numpy())
+                np.testing.assert_allclose(own[1], a.served.numpy(), rtol=rtol)
+            got, t_got = ex.slot_rates(bs.numpy(), uav.numpy(), tr.numpy(), None)
+            ref, t_ref = slot_rates(cfg, bs[None], uav[None], tr[None])
+            ref, t_ref = ref[0].numpy(), t_ref[0].numpy()
+            assert t_got.dtype == np.int64 and got.dtype == ref.dtype
+            per = [
+                np.bincount(t.reshape(n_uav, -1)[i], minlength=cfg.n_train)
+                for t in (t_got, t_ref)
+                for i in range(n_uav)
+            ]
+            if all(np.array_equal(x, y) for x, y in zip(per[:n_uav], per[n_uav:])):
+                np.testing.assert_array_equal(t_got, t_ref)
+                np.testing.assert_allclose(got, ref, rtol=rtol, atol=0)
+            else:  # a near-tie of the trades under the channels' float rounding
+                differ += 1
+        assert differ <= (0 if dtype == torch.float64 else 1)
+        assert len(calls) <= n // 4, f"{len(calls)} of {n} slots went to the torch slot"
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_two_uav_episode_numpy_equals_torch(dtype, monkeypatch):
+    """A 2-UAV episode (default scenario, random actions): the numpy executor computes every
+    slot itself and gives the torch executor's assignment (elements per UAV and train) and
+    rates, rewards and observations to float rounding."""
+    calls = _count_fallbacks(monkeypatch)
+    cfg = build_config(n_uav=2, horizon=60)
+    a = Simulator(cfg, 1, seed=3, dtype=dtype, executor="torch")
+    b = Simulator(cfg, 1, seed=3, dtype=dtype, executor="numpy")
+    g = torch.Generator().manual_seed(2)
+    for _ in range(60):
+        act = torch.rand(1, 2, 3, generator=g) * 2 - 1
+        oa, ob = a.step(act), b.step(act)
+        np.testing.assert_array_equal(b.elements_per_train_np(), a.elements_per_train_np())
+        assert torch.equal(ob.train_of, oa.train_of)
+        torch.testing.assert_close(ob.rates_bps, oa.rates_bps, rtol=2e-5, atol=0)
+        torch.testing.assert_close(ob.reward, oa.reward, rtol=2e-5, atol=1e-9)
+        torch.testing.assert_close(ob.obs, oa.obs, rtol=1e-4, atol=1e-5)
+        assert torch.equal(ob.terminated, oa.terminated) and torch.equal(ob.truncated, oa.truncated)
+    assert len(calls) <= 3, f"{len(calls)} of 60 slots went to the torch slot"
