@@ -3,7 +3,8 @@
 ``mean_ci(values)`` gives the mean and the two-sided ``t``-interval
 ``mean +- t_{0.975, n-1} * s / sqrt(n)``; with one value (or zero spread) the interval is the
 point itself. ``ratio_ci`` is the interval of a paired ratio (e.g. a method's gain over a
-baseline on the same seeds), computed on the per-seed ratios.
+baseline on the same seeds), computed on the per-seed ratios. ``cluster_mean_ci`` takes the
+layout (a cluster of seeds) as the unit: per-layout means first, then the interval over layouts.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
-__all__ = ["CI", "mean_ci", "ratio_ci", "t_quantile"]
+__all__ = ["CI", "cluster_mean_ci", "mean_ci", "ratio_ci", "t_quantile"]
 
 # two-sided 95 % quantiles t_{0.975, df}, df = 1..30
 _T975 = (
@@ -114,3 +115,16 @@ def ratio_ci(num: Sequence[float], den: Sequence[float], minus_one: bool = True)
         raise ValueError(f"paired ratio needs equal lengths, got {len(num)} and {len(den)}")
     r = [float(a) / float(b) - (1.0 if minus_one else 0.0) for a, b in zip(num, den)]
     return mean_ci(r)
+
+
+def cluster_mean_ci(values: Sequence[Sequence[float]]) -> CI:
+    """Interval with the cluster (e.g. the layout) as the unit: ``values[r][s]`` holds
+    replicate ``r`` (e.g. a training seed) of cluster ``s``; the mean over replicates of each
+    cluster first, then :func:`mean_ci` over the ``S`` cluster means (``n = S``)."""
+    rows = [[float(v) for v in row] for row in values]
+    if not rows or not rows[0]:
+        raise ValueError("cluster_mean_ci needs a non-empty [R, S] table")
+    if any(len(r) != len(rows[0]) for r in rows):
+        raise ValueError("cluster_mean_ci needs every replicate row to have S values")
+    s_n = len(rows[0])
+    return mean_ci([sum(r[s] for r in rows) / len(rows) for s in range(s_n)])
