@@ -21,9 +21,14 @@ from marl_irs.channel import (
     ChannelParams,
     additive_weight_factors,
     coherent_rate,
+    doppler_hz,
     element_weights,
     log_element_snr,
     rates_from_weights,
+    slot_averaged_rates,
+    stale_phase_rates,
+    substep_times,
+    train_positions_at,
     train_rates,
 )
 from marl_irs.config import ConfigError, EnvConfig, env_config_from_dict
@@ -32,6 +37,7 @@ from marl_irs.config.channel_params import (
     aperture_gain,
     free_space_rho0_db,
 )
+from marl_irs.geometry import TrainState
 
 ENV_DIR = Path(__file__).resolve().parents[1] / "configs" / "env"
 B_HZ = 20e6
@@ -248,3 +254,116 @@ def test_multiuser_is_validated():
     assert p.for_trains(4).bandwidth_hz == 5e6 and p.for_trains(4).noise_power_dbm == -100.0
     with pytest.raises(ConfigError, match=r"n_train = 0 is out of range: must be >= 1"):
         p.for_trains(0)
+
+
+# ----------------------------------------------------------------------------------------
+# item 11: trains moving within a slot
+# ----------------------------------------------------------------------------------------
+def test_substep_times_by_hand():
+    t, t_ref = substep_times(1.0, 0.5, per_update=2)
+    assert t.tolist() == [0.125, 0.375, 0.625, 0.875] and t_ref.tolist() == [0, 0, 0.5, 0.5]
+    t, t_ref = substep_times(1.0, None, per_update=4)  # phases set at the slot start only
+    assert t.tolist() == [0.125, 0.375, 0.625, 0.875] and t_ref.tolist() == [0.0] * 4
+    assert substep_times(1.0, 0.001, per_update=4)[0].shape == (4000,)
+    with pytest.raises(ValueError, match=r"phase_update_s = 0\.3 must divide dt_s = 1\.0"):
+        substep_times(1.0, 0.3)
+
+
+def moving_trains(speed: float) -> TrainState:
+    """Two trains on a straight track along x (y = 0), at x = 300 and 700, speed +-``speed``."""
+    verts = t64([[[-5000.0, 0.0, 0.0], [5000.0, 0.0, 0.0]]])  # [1 track, 2 vertices, 3]
+    return TrainState(
+        verts[None],
+        t64([[[0.0, 10000.0]]]),
+        torch.tensor([[0, 0]]),
+        t64([[5300.0, 5700.0]]),
+        t64([[speed, -speed]]),
+    )
+
+
+def test_train_positions_follow_the_track_at_speed():
+    x = train_positions_at(moving_trains(100.0), t64([0.0, 0.25, 1.0]))
+    assert x.shape == (1, 3, 2, 3)
+    np.testing.assert_allclose(x[0, :, 0, 0].numpy(), [300.0, 325.0, 400.0])
+    np.testing.assert_allclose(x[0, :, 1, 0].numpy(), [700.0, 675.0, 600.0])
+
+
+@pytest.mark.parametrize("bits", [None, 2])
+def test_static_train_slot_average_equals_the_instantaneous_rate(bits):
+    p = ChannelParams(nx=4, ny=4)
+    trains = moving_trains(0.0)
+    bs, uav = t64([BS]), t64([UAV])
+    t, t_ref = substep_times(1.0, 0.25, per_update=3)
+    x, x_ref = train_positions_at(trains, t), train_positions_at(trains, t_ref)
+    assign = (torch.arange(16) % 2)[None]
+    pos0, _ = trains.positions()
+    for model in ("coherent", "additive"):
+        got = slot_averaged_rates(
+            bs, uav, x, assign, p, phase_trains_sub=x_ref, model=model, phase_bits=bits
+        )
+        want = train_rates(bs, uav, pos0, assign, p, model, bits if model == "coherent" else None)
+        np.testing.assert_allclose(got.numpy(), want.numpy(), rtol=1e-12)
+
+
+def test_refresh_at_every_sample_keeps_the_full_gain():
+    # phases set for the very positions of each sample (the train moves by 0 within a period):
+    # every sub-step is the co-phased rate there, the average their mean
+    p = ChannelParams(nx=4, ny=4)
+    trains = moving_trains(100.0)
+    bs, uav = t64([BS]), t64([UAV])
+    t, _ = substep_times(1.0, None, per_update=5)
+    x = train_positions_at(trains, t)
+    assign = (torch.arange(16) % 2)[None]
+    got = slot_averaged_rates(bs, uav, x, assign, p, phase_trains_sub=x)
+    per_step = torch.stack([train_rates(bs, uav, x[:, s], assign, p, "coherent") for s in range(5)])
+    np.testing.assert_allclose(got.numpy(), per_step.mean(0).numpy(), rtol=1e-12)
+    # stale phases lose gain: fixed at the slot start, the train 100 m further on
+    stale = slot_averaged_rates(bs, uav, x, assign, p, phase_trains_sub=x[:, :1].expand_as(x))
+    assert (stale < got).all()
+
+
+def test_two_element_loss_of_coherence_by_hand():
+    # two elements 1 cm apart along x, 100 m up; the train moves from x = 50 to x = 200 m.
+    # The BS hop is common to both states; each element's phase error is the change of its
+    # element-train path, Delta_n = -2 pi (d_n(B) - d_n(A)) / lambda, so
+    # |S|^2 = a1^2 + a2^2 + 2 a1 a2 cos(Delta_1 - Delta_2).
+    lam = 0.02
+    p = ChannelParams(nx=2, ny=1, dx_m=0.01, dy_m=0.01, wavelength_m=lam)
+    bs, uav = t64([0.0, 0.0, 0.0]), t64([[0.0, 0.0, 100.0]])
+    a_pos, b_pos = t64([[50.0, 0.0, 0.0]]), t64([[200.0, 0.0, 0.0]])
+    assign = torch.tensor([0, 0])
+    got = stale_phase_rates(bs, uav, b_pos, assign, p, phase_trains=a_pos)
+    xs = np.array([-0.005, 0.005])  # element x offsets
+
+    def d(x_train: float) -> np.ndarray:
+        return np.hypot(x_train - xs, 100.0)
+
+    delta = -2 * np.pi * (d(200.0) - d(50.0)) / lam
+    a1, a2 = element_weights(bs, uav, b_pos, p, "coherent")[:, 0].tolist()
+    s2 = a1**2 + a2**2 + 2 * a1 * a2 * math.cos(delta[0] - delta[1])
+    assert math.cos(delta[0] - delta[1]) == pytest.approx(0.165, abs=0.01)  # 1.40 rad
+    assert got[0].item() == pytest.approx(B_HZ * math.log2(1 + s2), rel=1e-9)
+    full = stale_phase_rates(bs, uav, b_pos, assign, p)  # refreshed at B: (a1 + a2)^2
+    assert full[0].item() == pytest.approx(B_HZ * math.log2(1 + (a1 + a2) ** 2), rel=1e-9)
+    assert got[0].item() / full[0].item() == pytest.approx(0.58, abs=0.01)  # low SNR: ~ S^2
+
+
+def test_phase_update_s_is_validated():
+    assert EnvConfig().phase_update_s is None
+    assert EnvConfig(phase_update_s=0.001).phase_update_s == 0.001
+    assert EnvConfig(phase_update_s=1).phase_update_s == 1
+    for bad, pat in [
+        (True, r"env\.phase_update_s = True must be a real number > 0 and <= 1"),
+        (0.0, r"env\.phase_update_s = 0\.0 is out of range: must be > 0 and <= 1"),
+        (2.0, r"env\.phase_update_s = 2\.0 is out of range: must be > 0 and <= 1"),
+        (0.3, r"env\.phase_update_s = 0\.3 must divide env\.dt_s = 1\.0"),
+    ]:
+        with pytest.raises(ConfigError, match=pat):
+            EnvConfig(phase_update_s=bad)
+
+
+def test_doppler_at_the_carrier_presets():
+    assert doppler_hz(100.0, 0.02) == pytest.approx(5000.0)  # paper's lambda: 15 GHz
+    assert doppler_hz(100.0, load("realistic").channel.wavelength_m) == pytest.approx(
+        1167.5, abs=0.1
+    )  # 3.5 GHz: 100 / 0.08565

@@ -67,6 +67,7 @@ assignment: fast          # exact (CP-SAT) | fast (greedy) | equal | random
 assignment_rel_gap: 1.0e-4  # relative optimality gap accepted by the exact solver
 assignment_time_limit_s: null  # exact: optional wall-clock cap per instance [s] (null = none); a cap makes results machine-dependent
 assignment_work_limit: null  # exact: deterministic work budget per instance (CP-SAT deterministic s; null = the solver default)
+phase_update_s: null      # IRS phase refresh period within a slot [s], dividing dt_s; null = phases set once per slot, rate at the slot start (the paper)
 reward: minrate           # minrate (normalised min rate + penalties) | paper (eq. 15)
 r0_bps: 0.0               # minimum rate R0 of C2 (open: 0)
 reward_scale_bps: null    # divides the rate in the reward; null = auto (static SU UAV, marl_irs.sim.reward_scale)

@@ -18,7 +18,8 @@ Sub-modules, ground up: :mod:`~marl_irs.channel.inputs` (argument checks),
 :mod:`~marl_irs.channel.centre` (the per-(UAV, train) part), :mod:`~marl_irs.channel.exact`
 (the per-element exponent and its layout), :mod:`~marl_irs.channel.snr` (``log g``),
 :mod:`~marl_irs.channel.weights` (assignment weights), :mod:`~marl_irs.channel.phases` (LoS
-phases) and :mod:`~marl_irs.channel.rates` (train rates). The constants
+phases), :mod:`~marl_irs.channel.rates` (train rates) and :mod:`~marl_irs.channel.motion`
+(trains moving within a slot: stale phases, slot-averaged rates). The constants
 (:class:`ChannelParams`) live in :mod:`marl_irs.config` and are re-exported here.
 """
 
@@ -29,8 +30,22 @@ from marl_irs.channel.exact import (
     WORKSPACE_MAX_BYTES,
     block_rows,
 )
+from marl_irs.channel.motion import (
+    doppler_hz,
+    slot_averaged_rates,
+    stale_phase_rates,
+    substep_times,
+    train_positions_at,
+    update_period_table,
+)
 from marl_irs.channel.phases import element_phases, los_phase, quantize_phase
-from marl_irs.channel.rates import coherent_rate, rates_from_weights, served_weight, train_rates
+from marl_irs.channel.rates import (
+    coherent_rate,
+    phased_rates,
+    rates_from_weights,
+    served_weight,
+    train_rates,
+)
 from marl_irs.channel.snr import far_field_log_error_bound, log_element_snr
 from marl_irs.channel.weights import (
     MAX_SPLIT_DEV,
@@ -46,31 +61,50 @@ from marl_irs.config import (
     dbm_to_watt,
     pattern_gain,
 )
+from marl_irs.config.channel_params import (
+    CELL_GAINS,
+    MULTIUSER_MODES,
+    Rho0WavelengthWarning,
+    aperture_gain,
+    free_space_rho0_db,
+)
 
 __all__ = [
     "BATCH_INNER_MIN_ROWS",
+    "CELL_GAINS",
     "LOG_CEIL",
     "LOG_FLOOR",
     "MAX_SPLIT_DEV",
+    "MULTIUSER_MODES",
     "PATHLOSS_MODELS",
     "RATE_MODELS",
     "ROW_BLOCK",
     "WORKSPACE_MAX_BYTES",
     "ChannelParams",
+    "Rho0WavelengthWarning",
     "WeightFactors",
     "additive_weight_factors",
+    "aperture_gain",
     "block_rows",
     "coherent_rate",
     "db_to_linear",
     "dbm_to_watt",
+    "doppler_hz",
     "element_phases",
     "element_weights",
     "far_field_log_error_bound",
+    "free_space_rho0_db",
     "log_element_snr",
     "los_phase",
     "pattern_gain",
+    "phased_rates",
     "quantize_phase",
     "rates_from_weights",
     "served_weight",
+    "slot_averaged_rates",
+    "stale_phase_rates",
+    "substep_times",
+    "train_positions_at",
     "train_rates",
+    "update_period_table",
 ]

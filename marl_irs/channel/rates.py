@@ -86,6 +86,16 @@ def train_rates(
         return rates_from_weights(weights, train_of, p, model)
     psi = los_phase(bs, uavs, trains, p)  # [..., UN, M]
     theta = element_phases(bs, uavs, trains, train_of, p, phase_bits)  # [..., UN]
+    return phased_rates(weights, psi, theta, train_of, p)
+
+
+def phased_rates(
+    weights: Tensor, psi: Tensor, theta: Tensor, train_of: Tensor, params: ChannelParams
+) -> Tensor:
+    """Coherent train rates ``B log2(1 + |sum_n i[n,m] a[n,m] e^{j(psi[n,m] + theta_n)}|^2)``
+    (``[..., M]``) of amplitudes ``weights = a [..., N, M]``, LoS phases ``psi [..., N, M]`` and
+    element phase shifts ``theta [..., N]`` (all of one batch shape; ``params`` already for the
+    trains' share of the band, as :func:`train_rates` resolves it)."""
     idx = train_of.long().unsqueeze(-1)
     err = (psi.gather(-1, idx).squeeze(-1) + theta).to(weights.dtype)  # residual phase
     amp = weights.gather(-1, idx).squeeze(-1)
@@ -97,4 +107,4 @@ def train_rates(
     im = torch.zeros(shape, dtype=amp.dtype, device=amp.device).scatter_add(
         -1, idx.squeeze(-1), amp * torch.sin(err)
     )
-    return coherent_rate(torch.sqrt(re * re + im * im), p)
+    return coherent_rate(torch.sqrt(re * re + im * im), params)

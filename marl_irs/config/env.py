@@ -274,6 +274,10 @@ class EnvConfig:
             depends only on the weights, ``assignment_rel_gap`` and this budget; where the budget
             runs out first, the best assignment found is used, uncertified (its ``status``
             and ``optimal`` say so).
+        phase_update_s: IRS phase refresh period within a slot (s, in ``(0, dt_s]``, dividing
+            ``dt_s``); ``None`` = phases set once per slot and the rate taken at the slot start
+            (the paper's, default). Set: the slot's rate is the slot average with trains moving
+            (:func:`marl_irs.channel.slot_averaged_rates`; docs/model.md, "Trains moving").
         reward: ``"minrate"`` (R̄(k) normalised, band and separation penalties; default) or
             ``"paper"`` (eq. 15).
         r0_bps: minimum rate ``R0`` of C2 (paper reward ends the episode below it).
@@ -299,6 +303,7 @@ class EnvConfig:
     assignment_rel_gap: float = 1e-4
     assignment_time_limit_s: float | None = None
     assignment_work_limit: float | None = None
+    phase_update_s: float | None = None
     reward: str = "minrate"
     r0_bps: float = 0.0
     reward_scale_bps: float | None = None
@@ -350,6 +355,12 @@ class EnvConfig:
         _num(self, prefix, "assignment_rel_gap", **REL_GAP_RANGE)
         _opt_num(self, prefix, "assignment_time_limit_s", lo=0.0, hi=1e6, lo_open=True)
         _opt_num(self, prefix, "assignment_work_limit", lo=0.0, hi=1e6, lo_open=True)
+        upd = _opt_num(self, prefix, "phase_update_s", lo=0.0, hi=self.dt_s, lo_open=True)
+        if upd is not None and abs(self.dt_s / upd - round(self.dt_s / upd)) > 1e-6:
+            raise ConfigError(
+                f"{prefix}.phase_update_s = {upd!r} must divide {prefix}.dt_s = {self.dt_s!r} "
+                "(dt_s / phase_update_s an integer)"
+            )
         check_choice(f"{prefix}.reward", self.reward, REWARDS)
         _num(self, prefix, "r0_bps", lo=0.0, hi=1e15)
         _opt_num(self, prefix, "reward_scale_bps", lo=0.0, hi=1e15, lo_open=True)
