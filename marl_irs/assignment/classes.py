@@ -107,7 +107,8 @@ def fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
         clean = one_class
     else:
         idx = seg.unsqueeze(-1).expand(b, n, m)
-        csum = torch.zeros(b, g, m, dtype=dt, device=dev).scatter_add_(1, idx, w)
+        f64 = torch.float32 if dev.type == "mps" else torch.float64
+        csum = torch.zeros(b, g, m, dtype=f64, device=dev).scatter_add_(1, idx, w.to(f64))
         ccnt = torch.zeros(b, g, dtype=dt, device=dev).scatter_add_(
             1, seg, torch.ones(b, n, dtype=dt, device=dev)
         )
@@ -121,7 +122,7 @@ def fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
         cmax = cmax.masked_fill(empty, 0.0)
         clean = ((cmax <= cmin * (1.0 + FAST_CLASS_RTOL)) | empty).all(-1).all(-1)
         clean = clean & ~(jump.sum(-1) >= FAST_MAX_CLASSES)  # no classes merged by the cap
-    hmean = (csum / ccnt.clamp_min(1.0).unsqueeze(-1)).clamp_min(tiny)
+    hmean = (csum / ccnt.clamp_min(1.0).unsqueeze(-1).to(csum.dtype)).to(dt).clamp_min(tiny)
     kk = class_counts(hmean, ccnt).long()  # [B, G, M], each class's row sums to its size
     t = blocks_to_trains(kk, n)
     own = w.gather(2, t.unsqueeze(-1)).squeeze(-1)
@@ -183,7 +184,12 @@ def fast_factored(f: WeightFactors, n_uav: int = 1) -> tuple[Tensor, Tensor, Ten
     row_cum = row_sum.cumsum(1)
     before = row_cum - row_sum  # sum of the rows before row i
     h64 = head.view(kb, m, kc).to(f64)
-    hmean = _unblock(row_cum[:, -1] * h64 / n, rows).to(dt).clamp_min(torch.finfo(dt).tiny)
+    if n_uav == 1:
+        xsum = row_cum[:, -1]
+    else:  # several classes: as fast_counts forms its class means (a float64 sum), so that
+        # both paths trade on the same rounded means
+        xsum = x.view(kb, n, m, kc).to(f64).sum(1)
+    hmean = _unblock(xsum * h64 / n, rows).to(dt).clamp_min(torch.finfo(dt).tiny)
     b = rows // n_uav
     if n_uav == 1:
         k = count_split(hmean, n)  # [K, M]
