@@ -6,10 +6,14 @@
     python eval/paper.py policy=latest                   # the newest run under outputs/
     python eval/paper.py preset=quick                    # <= 5 min: tiny training, short horizon
     python eval/paper.py seeds=3 scenario.seeds=3 beyond.enabled=false
+    python eval/paper.py readings_only=true              # only the paper's other readings (random-
+                                                         # phase OU-RI, squares, SNR-offset figure):
+                                                         # no training, ~3 min on 2 cores
 
 Options: eval/configs/paper.yaml. Writes into the Hydra run directory (outputs/paper/<date>/<time>):
 figures/, paper_eval.json (all per-slot data), marl_eval.json, results_paper.md, wandb/ (offline);
-with publish=true (default) also docs/figures/paper_*.png and docs/results_paper.md.
+with publish=true (default) also docs/figures/paper_*.png and docs/results_paper.md; the readings
+stage writes readings_eval.json and results_paper_readings.md (published to docs/ likewise).
 Library code: marl_irs.evaluation.paper.
 """
 
@@ -41,9 +45,10 @@ def main(cfg: DictConfig) -> dict:
     command = " ".join(["python eval/paper.py", *hc.overrides.task, *hyd])
     data = run(opts, out, command)
     lo = data.get("learned_over_oracle") or {}
+    report = "results_paper_readings.md" if opts.get("readings_only") else "results_paper.md"
     log.info(
         "wrote %s (learned/oracle on the paper scenario: %s)",
-        out / "results_paper.md",
+        out / report,
         f"{lo['paper']['mean']:.3f}" if lo else "n/a",
     )
     return {"out": str(out)}

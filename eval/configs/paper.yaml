@@ -43,6 +43,24 @@ beyond:
     scenarios: 1                # scenario seeds 0..n-1
     grid: {xy_step_m: 55.0}     # coarser oracle grid (plans are ~10x the paper case's cost)
 
+readings_only: false    # true: only the readings below (no policies, no training; ~2 min on 2 cores):
+                        #   python eval/paper.py readings_only=true  (publishes docs/results_paper_readings.md)
+readings:               # the paper's other readings (issue 15): marl_irs.evaluation.readings_stage
+  enabled: true         # also run them after the full evaluation
+  tables:               # [layout, rate model] pairs: paper | squares | convoy, additive | coherent
+    - [paper, coherent]   # OU-RI as random phases (coherent model only) beside random association
+    - [squares, additive] # the fixed-IRS squares layout, SU-OI as three fixed IRSs there
+    - [squares, coherent]
+  draws: 16             # random-phase draws per slot (E min_m R_m over them)
+  magnitude:            # gains of OU-OI over SU-OI / OU-SI against an SNR offset (scenario 0)
+    enabled: true
+    offsets_db: [0, 20, 40, 60, 80, 100, 120, 140, 160]
+    layouts: [paper, convoy]
+    grid: {xy_step_m: 55.0, z_step_m: 50.0}   # coarse DP grid: one plan per offset and method
+  grid_check:           # the DP oracle on finer grids (paper scenario): how far it moves
+    enabled: true
+    grids: [[27.5, 50.0], [13.75, 25.0]]      # [xy_step_m, z_step_m]
+
 publish: true           # copy figures to docs/figures/paper_*.png and the report to docs/results_paper.md
 figures_prefix: paper_  # file-name prefix of the published figures
 wandb: true             # one offline wandb run with the table and figures (skipped if wandb fails)

@@ -10,6 +10,7 @@ import numpy as np
 
 from marl_irs.config import EnvConfig, env_config_from_dict
 from marl_irs.evaluation import figures as F
+from marl_irs.evaluation.layout_stats import layout_statistics, layout_summary
 from marl_irs.evaluation.machine import ROOT
 from marl_irs.evaluation.methods import (
     EvalResult,
@@ -21,7 +22,6 @@ from marl_irs.evaluation.methods import (
     score_methods,
 )
 from marl_irs.evaluation.paper_stages import trajectory_kinds
-from marl_irs.evaluation.report import method_summary, result_statistics
 
 #: the methods of the figure, in its order
 SHOWN = (
@@ -50,8 +50,8 @@ def _entry(variant: str, config: dict, rv: EvalResult) -> dict:
     return {
         "variant": variant,
         "config": config,
-        "summary": method_summary(rv),
-        **result_statistics(rv),
+        "summary": layout_summary(rv),  # "all": the layout (scenario seed) as the unit
+        **layout_statistics(rv),
     }
 
 

@@ -4,8 +4,10 @@ Stages (:mod:`marl_irs.evaluation.paper_stages`, :mod:`~marl_irs.evaluation.beyo
 (given run directories, or trainings started here, :mod:`~marl_irs.evaluation.runs`) ->
 trajectories of every method on every scenario seed -> per-slot scores -> table, gains, the
 paper's ordering -> fig. 7-10 -> beyond the paper (coherent model, b-bit phases, the realistic
-preset) -> ``paper_eval.json`` (all per-slot data), ``marl_eval.json``, an offline wandb run and
-the markdown report ``results_paper.md`` (:mod:`~marl_irs.evaluation.paper_report`). The
+preset) -> the paper's other readings (:mod:`~marl_irs.evaluation.readings_stage`: random-phase
+OU-RI, the fixed-IRS squares, gains against an SNR offset) -> ``paper_eval.json`` (all per-slot
+data), ``marl_eval.json``, an offline wandb run and the markdown report ``results_paper.md``
+(:mod:`~marl_irs.evaluation.paper_report`). The
 numbers in the report are computed from the per-slot data in ``paper_eval.json`` only
 (tests/test_eval.py recomputes them).
 """
@@ -24,8 +26,10 @@ import torch
 
 from marl_irs.config import EnvConfig
 from marl_irs.evaluation import figures as F
-from marl_irs.evaluation.beyond import beyond_figure, beyond_stage
+from marl_irs.evaluation.beyond import beyond_figure, beyond_stage, env_yaml_config
+from marl_irs.evaluation.layout_stats import layout_statistics, layout_summary
 from marl_irs.evaluation.machine import ROOT, machine_info
+from marl_irs.evaluation.magnitude import magnitude_figure
 from marl_irs.evaluation.methods import EvalResult, MethodSpec, ScenarioSet
 from marl_irs.evaluation.paper_report import render_markdown
 from marl_irs.evaluation.paper_stages import (
@@ -38,13 +42,9 @@ from marl_irs.evaluation.paper_stages import (
     rbar_stage,
     scenario_set,
 )
-from marl_irs.evaluation.report import (
-    PAPER_GAINS,
-    log_wandb,
-    marl_eval_json,
-    method_summary,
-    result_statistics,
-)
+from marl_irs.evaluation.readings_report import render_readings
+from marl_irs.evaluation.readings_stage import readings_stage
+from marl_irs.evaluation.report import PAPER_GAINS, log_wandb, marl_eval_json
 from marl_irs.evaluation.runs import load_policies, policy_runs, training_info
 
 log = logging.getLogger(__name__)
@@ -57,7 +57,10 @@ def _timed(timings: dict[str, float], name: str, t0: float) -> None:
 
 
 def run(opts: Mapping, out: Path, command: str) -> dict:
-    """Run the whole evaluation with options ``opts`` (eval/configs/paper.yaml) into ``out``."""
+    """Run the whole evaluation with options ``opts`` (eval/configs/paper.yaml) into ``out``;
+    with ``readings_only`` only :func:`run_readings` (no policies, no training)."""
+    if opts.get("readings_only", False):
+        return run_readings(opts, out, command)
     t_start = time.perf_counter()
     out = Path(out)
     fig_dir = out / "figures"
@@ -82,8 +85,8 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
     t0 = time.perf_counter()
     trajs, res = paper_methods_stage(base, scen, methods, actors, grid_kw)
     _timed(timings, "paper_methods_s", t0)
-    summary = method_summary(res)
-    stats = result_statistics(res)
+    summary = layout_summary(res)  # "all" intervals: the layout (scenario seed) as the unit
+    stats = layout_statistics(res)
     unit = F.rate_unit([s["all"]["mean"] for s in summary.values()])
 
     # ------------------------------------------------------------ figures
@@ -113,6 +116,12 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
     _timed(timings, "beyond_s", t0)
     if beyond:
         figs["beyond"] = beyond_figure(beyond, labels, fig_dir)
+
+    # ------------------------------------------------------------ the paper's other readings
+    t0 = time.perf_counter()
+    if (opts.get("readings") or {}).get("enabled", True):
+        run_readings(opts, out, command, base=base)
+    _timed(timings, "readings_s", t0)
 
     # ------------------------------------------------------------ outputs
     _timed(timings, "total_s", t_start)
@@ -157,6 +166,54 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
     (out / "results_paper.md").write_text(md)
     if opts.get("publish", False):
         publish(out, figs, md, prefix=str(opts.get("figures_prefix", "paper_")))
+    return data
+
+
+def run_readings(opts: Mapping, out: Path, command: str, base: EnvConfig | None = None) -> dict:
+    """The readings stage alone (:mod:`marl_irs.evaluation.readings_stage`): random-phase OU-RI,
+    the squares layout with three fixed IRSs, the SNR-offset figure and the oracle's grid
+    check; writes ``readings_eval.json``, ``results_paper_readings.md`` and
+    ``figures/readings_magnitude.png`` into ``out`` (with ``publish`` also
+    ``docs/results_paper_readings.md`` and ``docs/figures/<prefix>readings_magnitude.png``)."""
+    t0 = time.perf_counter()
+    out = Path(out)
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    threads = int(opts.get("threads", 1) or 0)
+    if threads:
+        torch.set_num_threads(threads)
+    if base is None:
+        base = env_yaml_config("paper") or EnvConfig()
+        base = base.replace(reward="minrate", layout="paper")
+    scen, grid_kw = scenario_set(opts), oracle_grid(opts)
+    readings = readings_stage(
+        {**opts, "readings": {**(opts.get("readings") or {}), "enabled": True}}, base, scen, grid_kw
+    )
+    figs: dict[str, Path] = {}
+    if "magnitude" in readings:
+        figs["magnitude"] = magnitude_figure(
+            readings["magnitude"], fig_dir / "readings_magnitude.png"
+        )
+    data = {
+        "command": command,
+        "machine": machine_info(),
+        "scenarios": scen.describe(),
+        "grid_kw": grid_kw,
+        "readings": readings,
+        "seconds": time.perf_counter() - t0,
+    }
+    (out / "readings_eval.json").write_text(json.dumps(data, indent=1, default=float))
+    links = {k: f"figures/{Path(p).name}" for k, p in figs.items()}
+    md = render_readings(data, links)
+    (out / "results_paper_readings.md").write_text(md)
+    if opts.get("publish", False):
+        prefix = str(opts.get("figures_prefix", "paper_"))
+        dst = ROOT / "docs" / "figures"
+        dst.mkdir(parents=True, exist_ok=True)
+        for p in figs.values():
+            shutil.copy2(p, dst / f"{prefix}{Path(p).name}")
+        text = md.replace("](figures/", f"](figures/{prefix}")
+        (ROOT / "docs" / "results_paper_readings.md").write_text(text)
     return data
 
 

@@ -70,9 +70,11 @@ def _header(data: Mapping, out: Path) -> list[str]:
         "",
         f"Scenarios: {data['scenarios']['description']}. Every method flies its trajectory on "
         "every scenario; learned methods once per training seed. Intervals are 95 % Student-t "
-        "intervals: on the paper scenario over training seeds (controllers and oracles are "
-        "deterministic there: one value), over all scenarios over every (training seed, "
-        "scenario) pair. Σ_k R̄(k) is the paper's objective, "
+        "intervals: on the paper scenario the unit is the training seed (controllers and "
+        "oracles are deterministic there: one value); over all scenarios the unit is the "
+        "layout (scenario seed): per-layout means over training seeds first, then the interval "
+        "over layouts (n = number of scenarios; gains and differences paired per layout, on "
+        "the per-layout means). Σ_k R̄(k) is the paper's objective, "
         f"{data['env']['horizon']} slots of {data['env']['dt_s']:g} s, evaluated with the "
         "exact assignment for OI.",
         "",
@@ -83,13 +85,14 @@ def _methods_section(data: Mapping, labels: Mapping[str, str], unit: tuple[float
     """The methods table, the gains, learned / oracle and the paper's ordering."""
     n_scen = len(data["scenarios"]["seeds"])
     rel = {k: frac(CI.from_dict(v)) for k, v in data["relative_to_oracle"].items()}
-    extra = {"/ OU-OI (oracle), paired, all scenarios": rel}
+    extra = {"/ OU-OI (oracle), paired per layout, all scenarios (unit: layout)": rel}
     lines = ["## Σ_k R̄(k) per method", "", markdown_table(data["summary"], unit, n_scen, extra)]
     lines += [
         "",
-        "### Gains of OU-OI (paired per seed and scenario)",
+        "### Gains of OU-OI (paired; paper scenario: unit training seed; all: unit layout)",
         "",
-        "| gain | reading | paper scenario | all scenarios | paper reports |",
+        "| gain | reading | paper scenario (unit: training seed) | all scenarios (unit: layout) "
+        "| paper reports |",
         "| --- | --- | --- | --- | --- |",
     ]
     reported = {"su_oi": "+19.9 %", "ou_si_learned": "+4 %", "ou_si_oracle": "+4 %"}
@@ -105,13 +108,17 @@ def _methods_section(data: Mapping, labels: Mapping[str, str], unit: tuple[float
         lines += [
             "",
             f"**Learned OU-OI / oracle OU-OI**: {frac(CI.from_dict(lo['paper']))} on the paper "
-            f"scenario (target ≥ 95 %: {met}), {frac(CI.from_dict(lo['all']))} over all "
-            "scenarios.",
+            f"scenario (unit: training seed; target ≥ 95 %: {met}), "
+            f"{frac(CI.from_dict(lo['all']))} over all scenarios (unit: layout).",
         ]
     lines += ["", "### The paper's ordering OU-OI ≥ OU-SI ≥ SU-OI ≥ OU-RI", ""]
     for reading, o in data["ordering"].items():
         for where in ("paper", "all"):
-            scope = "paper scenario" if where == "paper" else "all scenarios"
+            scope = (
+                "paper scenario (unit: training seed)"
+                if where == "paper"
+                else "all scenarios (unit: layout)"
+            )
             lines.append(f"- {reading} trajectories, {scope}: " + order_text(o[where], labels))
     return lines
 
@@ -201,14 +208,15 @@ def _beyond_section(
         f"![beyond]({_rel(figs['beyond'])})",
         "",
         "Bars: Σ_k R̄(k) relative to the same model's oracle OU-OI on the same scenario (paired "
-        "ratio, mean over all training seeds x scenarios; error bars: 95 % t-interval). Learned "
+        "ratio, per-layout means over training seeds, then over layouts; error bars: 95 % "
+        "t-interval, unit: layout). Learned "
         "= the additive-trained OI trajectories replayed under each model (not retrained); "
         "oracles are replanned per model (b-bit variants reuse the continuous-phase plan, since "
         "per-cell quantised planning costs ~5x; the replay is scored with quantised phases).",
         "",
         f"| model | SU-OI [{uname}] | OU-OI learned | OU-OI oracle | OU-OI/SU-OI (oracle) | "
         "OU-OI/OU-SI (oracle) | OU-OI/OU-SI (learned traj.) | learned / oracle | "
-        "paper ordering (oracle, all scenarios) |",
+        "paper ordering (oracle, all scenarios) | (intervals: unit layout)",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     return lines + [_beyond_row(b, labels) for b in data["beyond"]]
