@@ -85,15 +85,16 @@ def fill_levels(s: list, h: list, cnt: int, shrink: float) -> list[int]:
     torch's does; ``shrink`` is ``1 - 16 eps``."""
     m = len(h)
     base = max(cnt - m, 0)
-    num = den = 0.0 * h[0]
-    lev = math.inf
-    for j in sorted(range(m), key=s.__getitem__):  # a stable sort, as torch's on these sizes
-        inv = 1.0 / h[j]
-        num = num + s[j] * inv
-        den = den + inv
-        lj = (base + num) / den
-        if lj < lev:
-            lev = lj
+    if any(s):  # the water level: the lowest over prefixes of the trains sorted by level
+        num = den = 0.0 * h[0]
+        lev = math.inf
+        for j in sorted(range(m), key=s.__getitem__):  # stable, as torch's sort at these sizes
+            inv = 1.0 / h[j]
+            num = num + s[j] * inv
+            den = den + inv
+            lev = min(lev, (base + num) / den)
+    else:  # empty trains: the full prefix's (count_split's) level
+        lev = base / sum(1.0 / x for x in h)
     k = []
     for sj, x in zip(s, h):
         q = (lev - sj) / x
@@ -160,8 +161,7 @@ def class_swaps_np(kk: np.ndarray, h: np.ndarray, rounds: int) -> np.ndarray:
     colb2 = _COLB.astype(dt)[:, None]
     ar_g, ar_m = np.arange(g)[:, None], np.arange(m)
     su_all = h[None] + h.T[:, :, None]  # [b, G, M]: h_ua + h_ub
-    num = np.empty((2, 8, g, m), dt)
-    z = np.empty((2, 8, g, m), dt)
+    num, z = np.empty((2, 2, 8, g, m), dt)
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # inf as torch's
         for _ in range(rounds):
             if not _swap_round(kk, h, (force4, off4, colb2, ar_g, ar_m, su_all, num, z), grow):
