@@ -228,3 +228,48 @@ def test_slot_geometry_reproduces_the_simulators_coherent_rates() -> None:
     np.testing.assert_allclose(rp_rates / want_rates, 1 / 25, rtol=0.15)
     # and the expected minimum is below the minimum of the expectations
     assert np.all(rp_min < rp_rates.min(-1))
+
+
+def test_magnitude_gains_do_not_depend_on_the_offset_while_the_rate_is_linear() -> None:
+    from marl_irs.evaluation.magnitude import magnitude_sweep
+
+    base = EnvConfig().replace(horizon=6)
+    m = magnitude_sweep(base, {"offsets_db": [0, 20, 140], "layouts": ["paper"]})
+    rows = m["layouts"]["paper"]["rows"]
+    # g ~ 1e-8 and 1e-6: log2(1 + g) = g / ln 2 (1 - g/2 ...), every rate x 100, ratios kept
+    for key in ("gain_over_su_oi", "gain_over_ou_si"):
+        assert rows[1][key] == pytest.approx(rows[0][key], rel=1e-4)
+    o0, o1 = rows[0]["objective_bps"], rows[1]["objective_bps"]
+    for k in o0:
+        assert o1[k] / o0[k] == pytest.approx(100.0, rel=1e-4)
+    # +140 dB: the rate is logarithmic in the SNR, the gain over SU-OI shrinks
+    assert rows[2]["gain_over_su_oi"] < 0.5 * rows[0]["gain_over_su_oi"]
+
+
+def test_readings_table_small_case_is_consistent() -> None:
+    from marl_irs.evaluation.readings_report import render_readings
+    from marl_irs.evaluation.readings_stage import readings_table
+
+    base = EnvConfig().replace(horizon=5)
+    scen = ScenarioSet((0, 1))
+    t = readings_table(base, "paper", "coherent", scen, {"xy_step_m": 55.0}, draws=8)
+    s = t["summary"]
+    for k, v in s.items():
+        obj = np.asarray(t["min_rate_bps"][k]).sum(-1)  # [1, S]
+        assert v["all"]["n"] == 2 and v["all"]["unit"] == "layout"
+        assert v["all"]["mean"] == pytest.approx(obj.mean())
+    # random phases keep a small fraction of the co-phased power: far below OU-OI and OU-SI
+    for k in ("ou_ri_phase_oi", "ou_ri_phase_si"):
+        assert s[k]["all"]["mean"] < 0.2 * s["ou_si_oracle"]["all"]["mean"]
+    g = t["gains"]["ou_oi_oracle/su_oi"]["all"]["mean"]
+    obj = {k: np.asarray(t["min_rate_bps"][k]).sum(-1)[0] for k in ("ou_oi_oracle", "su_oi")}
+    assert g == pytest.approx(np.mean(obj["ou_oi_oracle"] / obj["su_oi"]) - 1)
+    data = {
+        "command": "test",
+        "machine": {"date": "d", "cpu": "c", "cores": 1},
+        "scenarios": "two",
+        "seconds": 0.0,
+        "readings": {"tables": [t]},
+    }
+    md = render_readings(data, {})
+    assert "unit: layout" in md and "random phases, optimal association" in md

@@ -129,8 +129,8 @@ def render_readings(data: Mapping, figs: Mapping[str, str]) -> str:
         + "; the `squares` layout lays a double track on the circle through them (centre "
         "(550, 250), r = 538.5 m, the BS inside; 280° of arc, 20 slots). SU-OI is read as "
         "three fixed IRSs (the table-1 array each) hovering at the sites, scored with the "
-        "`fast` solver (exact CP-SAT takes ~2 s per slot at 3 UAVs; `fast` was within 0.1 % of "
-        "it on the first 6 slots of scenario 0), beside the one-UAV SU point.",
+        "`fast` solver (exact CP-SAT takes ~2 s per slot at 3 UAVs; `fast` was checked against "
+        "it on the first 6 slots of scenario 0: within 0.14 %), beside the one-UAV SU point.",
         "",
         "## Methods tables under the readings",
         "",
