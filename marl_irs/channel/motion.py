@@ -15,6 +15,7 @@ instantaneous rates.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import torch
@@ -174,6 +175,7 @@ def update_period_table(
     periods_s: Sequence[float | None],
     *,
     per_update: int = 4,
+    max_substep_s: float | None = None,
     phase_bits: int | None = None,
     chunk: int = 256,
 ) -> list[dict]:
@@ -184,7 +186,8 @@ def update_period_table(
     ``train_of [B, U*N]`` (e.g. the max-min solver). Per period ``T`` (``None``: the
     instantaneous rate at the slot start, the default model) one row: ``period_s``,
     ``min_rate_bps`` (mean over the ``B`` slots of ``min_m R_m``), ``mean_rate_bps`` (of
-    ``R_m`` over slots and trains), ``substeps``. Float64; ``chunk`` sub-steps per call.
+    ``R_m`` over slots and trains), ``substeps``. At least ``per_update`` sub-steps per period,
+    more where a sub-step would exceed ``max_substep_s``. Float64; ``chunk`` sub-steps per call.
     """
     pos0, _ = trains.positions()
     train_of = assign(element_weights(bs, uavs, pos0, params, "coherent"))
@@ -194,7 +197,10 @@ def update_period_table(
             r = train_rates(bs, uavs, pos0, train_of, params, "coherent", phase_bits)
             n_sub = 1
         else:
-            t, t_ref = substep_times(dt_s, period, per_update)
+            k = per_update
+            if max_substep_s is not None:
+                k = max(k, math.ceil(period / max_substep_s - 1e-9))
+            t, t_ref = substep_times(dt_s, period, k)
             n_sub = t.shape[0]
             total = torch.zeros(pos0.shape[:-1], dtype=pos0.dtype)
             for lo in range(0, n_sub, chunk):
