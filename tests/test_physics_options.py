@@ -367,3 +367,27 @@ def test_doppler_at_the_carrier_presets():
     assert doppler_hz(100.0, load("realistic").channel.wavelength_m) == pytest.approx(
         1167.5, abs=0.1
     )  # 3.5 GHz: 100 / 0.08565
+
+
+def test_train_positions_match_the_advanced_state_on_the_paper_and_an_arc_layout():
+    from marl_irs.config import TrackConfig
+    from marl_irs.scenario import paper_scenario
+
+    arc = (TrackConfig(kind="arc"), TrackConfig(kind="arc", radius_m=1510.0))
+    for cfg in (EnvConfig(), EnvConfig(tracks=arc)):
+        tr = paper_scenario(cfg, 1, torch.float64, "cpu").trains
+        times = t64([0.0, 0.3, 1.0])
+        x = train_positions_at(tr, times)
+        for s, dt in enumerate(times.tolist()):
+            want, _ = tr.advanced(dt).positions()
+            np.testing.assert_allclose(x[:, s].numpy(), want.numpy(), atol=1e-9)
+
+
+def test_slot_average_refuses_bad_shapes_and_models():
+    bs, uav = t64([BS]), t64([UAV])
+    x = train_positions_at(moving_trains(10.0), t64([0.1, 0.2]))
+    assign = (torch.arange(100) % 2)[None]
+    with pytest.raises(ValueError, match=r"trains_sub must have shape \[\.\.\., S, M, 3\]"):
+        slot_averaged_rates(bs, uav, x[..., :2], assign)
+    with pytest.raises(ValueError, match=r"model = 'shannon' is not allowed"):
+        slot_averaged_rates(bs, uav, x, assign, model="shannon")

@@ -1,5 +1,7 @@
 # A multi-agent case: 4 UAV-IRSs serve 8 trains, random layout per episode (training).
 # Fields not listed keep the defaults of configs/env/paper.yaml (marl_irs.config.EnvConfig).
+# Radio: table 1's, rho0 = -20 dB with lambda = 2 cm kept on purpose (the paper's pair; a
+# consistent rho0 would be rho0_db: null, -56 dB: docs/model.md, "Consistent rho0 and lambda").
 
 n_uav: 4                  # UAV-IRS agents, 4 x 100 = 400 elements in all
 n_train: 8                # trains, alternating between the two tracks in opposite directions
