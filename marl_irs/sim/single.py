@@ -343,8 +343,8 @@ class SingleEnvKernels:
         ``wt [M, U*N]`` of several UAVs, as :func:`marl_irs.assignment.classes.fast_counts`
         gives it where its classes are clean: elements cut where some train's weight jumps by
         more than ``FAST_CLASS_RTOL`` (at UAV boundaries; never inside a UAV of alike
-        elements), each class alike within it; class means summed in element order, as torch
-        does; :func:`class_counts_np`; each class's counts as contiguous blocks. ``None`` for
+        elements), each class alike within it; class means summed in element order in float64,
+        as torch does; :func:`class_counts_np`; each class's counts as blocks. ``None`` for
         one class or unclean ones (the torch slot: its sum order, the refinement)."""
         m, un = wt.shape
         u, dt, rtol = self.cfg.n_uav, wt.dtype, FAST_CLASS_RTOL
@@ -355,7 +355,7 @@ class SingleEnvKernels:
             (np.abs(e1 - e0) > rtol * np.maximum(e1, e0)).any(0).all()
         ):  # one class per UAV
             size = np.full(u, un // u)
-            csum = np.cumsum(w3, axis=2)[:, :, -1]
+            csum = np.cumsum(w3, axis=2, dtype=np.float64)[:, :, -1]
         else:  # classes across or within UAVs: fast_counts' cuts
             w0, w1 = wt[:, :-1], wt[:, 1:]
             cuts = np.flatnonzero((np.abs(w1 - w0) > rtol * np.maximum(w1, w0)).any(0)) + 1
@@ -367,9 +367,9 @@ class SingleEnvKernels:
                 return None
             size = np.diff(np.append(starts, un))
             csum = np.stack(
-                [np.cumsum(wt[:, i : i + k], 1)[:, -1] for i, k in zip(starts, size)], 1
+                [np.cumsum(wt[:, i : i + k], 1, np.float64)[:, -1] for i, k in zip(starts, size)], 1
             )
-        h = np.maximum((csum / size.astype(dt)).T, self.tiny)  # [G, M] class means
+        h = np.maximum((csum / size).T.astype(dt), self.tiny)  # [G, M] class means
         kk = class_counts_np(h, size)
         train_of = np.repeat(np.tile(self.ar_m, len(size)), kk.reshape(-1))
         served = np.bincount(train_of, weights=wt[train_of, self.ar_n], minlength=m)
