@@ -222,3 +222,27 @@ def test_keep_last_prunes_old_checkpoints(tmp_path: Path) -> None:
     assert (run / "checkpoints" / "last").read_text() == "final"
     state, c = ckpt.load_checkpoint(run)
     assert state["buffer"] is None and not (c / "buffer").exists()
+
+
+def test_keys_added_later_keep_old_checkpoints_resumable():
+    """Config keys added after checkpoints were written (ADDED_LATER) at their defaults leave
+    the fingerprint as it was (the values below are 08ea85b's, before those keys existed), and
+    a checkpoint config without them reads as the defaults; another value is still refused."""
+    from marl_irs.training.checkpoint import config_changes
+    from marl_irs.training.config import ADDED_LATER, train_config_from_dict
+
+    assert train_config_from_dict({}).fingerprint() == "a1fa9b3cbe072d35"
+    assert train_config_from_dict({"env": {"n_uav": 2}}).fingerprint() == "b70b0ffea919ccb3"
+    new = train_config_from_dict({}).to_dict()
+    old = json.loads(json.dumps(new, default=str))
+    for key in ADDED_LATER:
+        node = old
+        *parents, leaf = key.split(".")
+        for p in parents:
+            node = node[p]
+        node.pop(leaf)
+    refused, _ = config_changes(old, new)
+    assert refused == []
+    changed = train_config_from_dict({"env": {"channel": {"multiuser": "orthogonal"}}}).to_dict()
+    refused, _ = config_changes(old, changed)
+    assert any("multiuser" in r for r in refused)

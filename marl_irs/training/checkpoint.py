@@ -29,6 +29,7 @@ import torch
 
 from marl_irs.config.validate import ConfigError
 from marl_irs.training import buffer_io, safe_io
+from marl_irs.training.config import ADDED_LATER
 from marl_irs.training.safe_io import IntegrityError, NonFiniteError
 
 STATE_TENSORS = "state.safetensors"
@@ -234,6 +235,9 @@ def config_changes(old: dict, new: dict) -> tuple[list[str], dict[str, list]]:
     Both are compared as JSON (a list and a tuple of the same values are equal)."""
     a = _flat(json.loads(json.dumps(old, default=str)))
     b = _flat(json.loads(json.dumps(new, default=str)))
+    for k, v in ADDED_LATER.items():  # a key the checkpoint predates: its old behaviour
+        if k in b and k not in a:
+            a[k] = v
     refused, allowed = [], {}
     for k in sorted(set(a) | set(b)):
         if a.get(k) == b.get(k) or k in INVOCATION:

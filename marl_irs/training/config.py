@@ -23,6 +23,17 @@ from typing import Any
 from marl_irs.config import EnvConfig, env_config_from_dict
 from marl_irs.config.validate import ConfigError, check_bool, check_choice, check_number, store
 
+#: config keys added after checkpoints were written, with the default that reproduces the
+#: behaviour before them: a checkpoint without the key is read as having that default
+ADDED_LATER: dict[str, Any] = {
+    "env.assignment_work_limit": None,
+    "env.phase_update_s": None,
+    "env.channel.cell_gain": "pattern",
+    "env.channel.multiuser": "multicast",
+    "eval.work_limit": None,
+}
+
+
 BACKENDS = ("batched", "pettingzoo")
 LOGGERS = ("wandb", "csv", "tensorboard", "none")
 ACTIVATIONS = ("relu", "tanh", "elu")
@@ -256,8 +267,17 @@ class TrainConfig:
         env, network or optimiser configuration). Budgets, logging and eval are excluded.
         """
         env = self.env.to_dict()
-        if env.get("assignment_work_limit") is None:  # added later: older checkpoints resume
-            env.pop("assignment_work_limit", None)
+        # keys added later, at the default that reproduces the behaviour before them, are left
+        # out, so that older checkpoints resume (ADDED_LATER)
+        for key, default in ADDED_LATER.items():
+            path = key.split(".")
+            if path[0] != "env":
+                continue
+            node = env
+            for part in path[1:-1]:
+                node = node.get(part, {}) if isinstance(node, dict) else {}
+            if isinstance(node, dict) and path[-1] in node and node[path[-1]] == default:
+                node.pop(path[-1])
         keep = {
             "env": env,
             "backend": self.env_runtime.backend,
