@@ -60,6 +60,7 @@ from marl_irs.sim.slot import (
     elements_per_train,
     paper_template,
     reward_scale,
+    slot_averaged,
     slot_rates_and_counts,
 )
 
@@ -298,6 +299,9 @@ class Simulator(EpisodeStarts):
         else:  # the kernels take one environment: no batch dimension
             rates, train_of = self.single.slot_rates(bs[0], new[0], tpos[0], self._assign_seed())
             rates, train_of, counts = rates[None], train_of[None], None
+        if cfg.phase_update_s is not None:  # trains moving within the slot: its average rate
+            avg = slot_averaged(cfg, *map(_as_tensor, (bs, new)), trains, _as_tensor(train_of))
+            rates = avg if self.single is None else avg.numpy()
         min_rate = xp.min(rates, axis=-1)
         # 6. reward and flags
         reward, terminated, penalty = reward_and_flags(xp, cfg, min_rate, prev, left, n_viol, scale)

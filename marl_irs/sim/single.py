@@ -248,7 +248,7 @@ class SingleEnvKernels:
     the simulator's torch float type)."""
 
     def __init__(self, cfg: EnvConfig, dtype: torch.dtype) -> None:
-        p = cfg.channel
+        p = cfg.channel.for_trains(cfg.n_train)  # one train's share of the band (multiuser)
         self.cfg, self.p = cfg, p
         self.dt = NUMPY_DTYPES[dtype]
         self.tiny = np.finfo(self.dt).tiny

@@ -17,6 +17,9 @@ from marl_irs.channel import (
     additive_weight_factors,
     coherent_rate,
     element_weights,
+    slot_averaged_rates,
+    substep_times,
+    train_positions_at,
     train_rates,
 )
 from marl_irs.config import EnvConfig
@@ -30,6 +33,7 @@ __all__ = [
     "fast_one_uav_slot",
     "paper_template",
     "reward_scale",
+    "slot_averaged",
     "slot_rates",
     "slot_rates_and_counts",
 ]
@@ -209,3 +213,29 @@ def reward_scale(cfg: EnvConfig) -> float:
         total += float(rates.amin(-1).sum())
     mean = total / c.horizon
     return max(mean, 1e-9 * c.channel.bandwidth_hz)
+
+
+def slot_averaged(
+    cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: TrainState, train_of: Tensor
+) -> Tensor:
+    """Train rates ``[B, M]`` (bit/s) averaged over the slot with ``cfg.phase_update_s``
+    (docs/model.md, "Trains moving within a slot"): the slot's assignment ``train_of`` kept, the
+    trains moving along their tracks (``trains``: their state at the slot start) and the
+    phases refreshed every ``phase_update_s`` for the positions at that refresh
+    (:func:`marl_irs.channel.slot_averaged_rates` at the sample times of
+    :func:`marl_irs.channel.substep_times`). ``trains`` may hold numpy arrays (the
+    one-environment step): they are viewed as tensors."""
+    trains = TrainState(
+        *(torch.as_tensor(getattr(trains, f.name)) for f in dataclasses.fields(TrainState))
+    )
+    t, t_ref = substep_times(cfg.dt_s, cfg.phase_update_s)
+    return slot_averaged_rates(
+        bs,
+        uavs,
+        train_positions_at(trains, t),
+        train_of,
+        cfg.channel,
+        phase_trains_sub=train_positions_at(trains, t_ref),
+        model=cfg.rate_model,
+        phase_bits=cfg.phase_bits,
+    )
