@@ -11,7 +11,8 @@ One entry point, :func:`solve`, with four methods:
 ``"exact"``
     A proof-producing solver. It sandwiches the optimum ``Z*`` between the true objective of
     the best assignment found (``objective``) and a valid upper bound (``bound``), tightening
-    both until they meet (or ``rel_gap`` / the time limit stops it):
+    both until they meet (or ``rel_gap`` / the deterministic work limit stops it; a wall-clock
+    ``time_limit_s`` only if one is given):
 
     * bounds, all valid for the float weights given: the *counting bound* (train ``m`` needs
       at least ``c_m(Z)`` elements to reach ``Z``, ``c_m`` from its own sorted prefix sums, and
@@ -22,7 +23,12 @@ One entry point, :func:`solve`, with four methods:
     * primal: a count-aware greedy and a local search (moves and swaps that raise the worst
       train) that, on IRS weights, usually meets the counting bound and so proves optimality
       with no search at all; otherwise OR-Tools CP-SAT on the elements (identical rows merged
-      into integer counts), hinted with the best assignment and given the remaining time.
+      into integer counts), hinted with the best assignment;
+    * several classes of alike elements (several UAV-IRSs): the class stage of
+      :mod:`.multiclass` first, CP-SAT on the class counts with a valid upper model of every
+      class's sorted weights (its bound) and the realisation of its counts (its primal);
+    * every CP-SAT stage runs one worker with a fixed seed under ``work_limit`` deterministic
+      seconds, so the result is the same on every machine.
 
     ``optimal=True`` means ``objective >= bound * (1 - OPT_RTOL)`` with ``OPT_RTOL = 1e-9``:
     proven optimal for the float weights given, to a relative 1e-9. Every float bound is
@@ -35,9 +41,11 @@ One entry point, :func:`solve`, with four methods:
     over elements: the elements of one IRS have nearly identical weight vectors, so they are
     one class whose optimal counts per train follow from the mean weights in closed form
     (water-filling plus at most ``M`` unit steps; exactly optimal for identical elements,
-    within the weight spread otherwise), realised as contiguous blocks. Instances of several
-    classes (several UAVs, unstructured weights) that stay far from their bound are refined by a
-    sequential greedy over elements, improving moves and price-based (LP-dual) assignments.
+    within the weight spread otherwise), realised as contiguous blocks. Several clean classes
+    (several UAVs) get class counts from the water-fill and class trades
+    (:func:`.counts.class_counts`); instances without clean classes (unstructured weights) that
+    stay far from their bound are refined by a sequential greedy over elements, improving moves
+    and price-based (LP-dual) assignments.
 
 ``"equal"``
     The paper's OU-SI / static scheme: a fixed equal split, element ``n`` to train
@@ -50,7 +58,8 @@ Phase design and rates go through :mod:`marl_irs.channel` (:func:`phases`, :func
 
 Layout (each module imports only those before it in this list): :mod:`.base` (result type,
 warnings, tolerances), :mod:`.bounds`, :mod:`.heuristics`, :mod:`.cpsat`, :mod:`.counts`,
-:mod:`.classes`, :mod:`.refine`, :mod:`.exact`, :mod:`.fast`, :mod:`.fixed`, :mod:`.wrappers`
+:mod:`.classes`, :mod:`.refine`, :mod:`.fast`, :mod:`.multiclass`, :mod:`.exact`, :mod:`.fixed`,
+:mod:`.wrappers`
 (``phases`` / ``rates``) and :mod:`.api` (:func:`solve`, :func:`objective_of`).
 """
 
