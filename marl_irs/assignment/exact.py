@@ -28,8 +28,8 @@ from marl_irs.assignment.bounds import (
     prefix_sums,
     split_bound,
 )
+from marl_irs.assignment.counts_np import class_counts_np
 from marl_irs.assignment.cpsat import solve_cpsat
-from marl_irs.assignment.fast import solve_fast
 from marl_irs.assignment.heuristics import greedy_pick, local_search, realize_counts
 from marl_irs.assignment.multiclass import (
     MAX_CLASSES,
@@ -62,40 +62,44 @@ def _class_stage(
     seed: int | None,
     info: dict,
 ) -> tuple[np.ndarray, float, float]:
-    """Several classes of alike elements (several UAV-IRSs): the ``fast`` class solution as a
-    warm start, the class-count model's proven bound (:mod:`.multiclass`) and the realisation
-    of its counts, each polished by the local search. Returns the best assignment, its
-    objective and the (possibly lowered) bound."""
+    """Several classes of alike elements (several UAV-IRSs): the ``fast`` class counts
+    (:func:`.counts_np.class_counts_np` on the class means) realised and polished by the local
+    search as the warm start, then the class-count model's proven bound (:mod:`.multiclass`)
+    and the realisation of its counts; if that leaves the gap open, the model once more with
+    its tangents at the best assignment's counts (both bounds are valid: the smaller is kept).
+    Returns the best assignment, its objective and the (possibly lowered) bound."""
     n, m = w.shape
     starts = class_segments(w)
     g = starts.size - 1
     if g < 2 or g > MAX_CLASSES or lb <= 0:
         return t, lb, ub
     info["classes"] = g
-    with torch.no_grad():
-        tf = solve_fast(torch.from_numpy(w), True, False, 0.0).train_of.numpy()
-    target = ub * (1.0 - tol)
-    cands = [tf]
-    for tc in cands:
-        tc = local_search(w, tc, target, deadline, max_iter=40 * m)
+    sizes = np.diff(starts)
+    hmean = np.add.reduceat(w, starts[:-1], axis=0) / sizes[:, None]
+    k_fast = class_counts_np(np.maximum(hmean, np.finfo(np.float64).tiny), sizes)
+
+    def polish(tc: np.ndarray, target: float) -> None:
+        nonlocal t, lb
+        tc = local_search(w, tc, target, deadline, max_iter=400 * m)
         z = float(served_by_train(w, tc).min())
         if z > lb:
             t, lb = tc, z
-    if lb >= ub * (1.0 - tol):
-        return t, lb, ub
-    k0 = class_counts_of(starts, t, m)
-    bc, kc, st = class_bound_cpsat(
-        w, starts, k0, lb, ub, rel_gap, work, deadline - time.perf_counter(), seed
-    )
-    info["class_status"] = st
-    info["class_bound"] = bc
-    ub = min(ub, bc)
-    if kc is not None and lb < ub * (1.0 - tol):
-        tc = realize_class_counts(w, starts, kc)
-        tc = local_search(w, tc, ub * (1.0 - tol), deadline, max_iter=400 * m)
-        z = float(served_by_train(w, tc).min())
-        if z > lb:
-            t, lb = tc, z
+
+    polish(realize_class_counts(w, starts, k_fast), ub * (1.0 - tol))
+    for rnd in range(2):
+        if lb >= ub * (1.0 - tol):
+            break
+        k0 = class_counts_of(starts, t, m)
+        bc, kc, st = class_bound_cpsat(
+            w, starts, k0, lb, ub, rel_gap, work, deadline - time.perf_counter(), seed
+        )
+        info["class_status"] = st
+        info["class_bound"] = min(bc, info.get("class_bound", math.inf))
+        ub = min(ub, bc)
+        if kc is not None and lb < ub * (1.0 - tol) and rnd == 0:
+            polish(realize_class_counts(w, starts, kc), ub * (1.0 - tol))
+        if st not in ("OPTIMAL", "FEASIBLE"):
+            break
     return t, lb, ub
 
 

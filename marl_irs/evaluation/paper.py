@@ -52,6 +52,18 @@ log = logging.getLogger(__name__)
 __all__ = ["publish", "run"]
 
 
+def _prepare(out: str | Path, opts: dict) -> tuple[Path, Path, int]:
+    """The output folder and its ``figures/`` (created), and ``opts["threads"]`` torch threads
+    set (default 1; 0 leaves torch's setting), which it returns."""
+    out = Path(out)
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    threads = int(opts.get("threads", 1) or 0)
+    if threads:
+        torch.set_num_threads(threads)
+    return out, fig_dir, threads
+
+
 def _timed(timings: dict[str, float], name: str, t0: float) -> None:
     timings[name] = time.perf_counter() - t0
 
@@ -62,12 +74,7 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
     if opts.get("readings_only", False):
         return run_readings(opts, out, command)
     t_start = time.perf_counter()
-    out = Path(out)
-    fig_dir = out / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    threads = int(opts.get("threads", 1) or 0)
-    if threads:
-        torch.set_num_threads(threads)
+    out, fig_dir, threads = _prepare(out, opts)
     timings: dict[str, float] = {}
 
     # ------------------------------------------------------------ policies
@@ -176,12 +183,7 @@ def run_readings(opts: Mapping, out: Path, command: str, base: EnvConfig | None 
     ``figures/readings_magnitude.png`` into ``out`` (with ``publish`` also
     ``docs/results_paper_readings.md`` and ``docs/figures/<prefix>readings_magnitude.png``)."""
     t0 = time.perf_counter()
-    out = Path(out)
-    fig_dir = out / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    threads = int(opts.get("threads", 1) or 0)
-    if threads:
-        torch.set_num_threads(threads)
+    out, fig_dir, threads = _prepare(out, opts)
     if base is None:
         base = env_yaml_config("paper") or EnvConfig()
         base = base.replace(reward="minrate", layout="paper")
