@@ -210,12 +210,7 @@ def run_readings(opts: Mapping, out: Path, command: str, base: EnvConfig | None 
     (out / "results_paper_readings.md").write_text(md)
     if opts.get("publish", False):
         prefix = str(opts.get("figures_prefix", "paper_"))
-        dst = ROOT / "docs" / "figures"
-        dst.mkdir(parents=True, exist_ok=True)
-        for p in figs.values():
-            shutil.copy2(p, dst / f"{prefix}{Path(p).name}")
-        text = md.replace("](figures/", f"](figures/{prefix}")
-        (ROOT / "docs" / "results_paper_readings.md").write_text(text)
+        publish(out, figs, md, prefix, report="results_paper_readings.md")
     return data
 
 
@@ -271,12 +266,18 @@ def log_paper_wandb(
     return log_wandb(out, "paper-eval", config, flat, {"methods": (cols, rows)}, figures)
 
 
-def publish(out: Path, figs: Mapping[str, Path], md: str, prefix: str = "paper_") -> None:
+def publish(
+    out: Path,
+    figs: Mapping[str, Path],
+    md: str,
+    prefix: str = "paper_",
+    report: str = "results_paper.md",
+) -> None:
     """Copy the figures to ``docs/figures/<prefix><name>.png`` and the report to
-    ``docs/results_paper.md`` (figure links rewritten)."""
+    ``docs/<report>`` (figure links rewritten)."""
     dst = ROOT / "docs" / "figures"
     dst.mkdir(parents=True, exist_ok=True)
     for p in figs.values():
         shutil.copy2(p, dst / f"{prefix}{Path(p).name}")
     text = md.replace("](figures/", f"](figures/{prefix}")
-    (ROOT / "docs" / "results_paper.md").write_text(text)
+    (ROOT / "docs" / report).write_text(text)
