@@ -83,8 +83,13 @@ def _exact(w: np.ndarray, gap: float, repeats: int) -> dict:
         a, dt = timed(lambda: A.solve(w, "exact", rel_gap=gap), repeats)
     warned = any(issubclass(c.category, A.AssignmentNotProvenWarning) for c in caught)
     proven = bool(a.optimal) if gap == 0 else float(a.gap) <= gap
+    return _row("exact", gap, dt, a, warned, proven and not warned)
+
+
+def _row(method: str, gap: float, dt: float, a, warned: bool, certified: bool | None) -> dict:
+    """One result row of ``solve``'s result ``a`` (``dt`` seconds)."""
     return dict(
-        method="exact",
+        method=method,
         rel_gap=gap,
         time_s=dt,
         objective=float(a.objective),
@@ -92,7 +97,7 @@ def _exact(w: np.ndarray, gap: float, repeats: int) -> dict:
         gap=float(a.gap),
         status=str(a.status),
         warned=warned,
-        certified=proven and not warned,
+        certified=certified,
     )
 
 
@@ -101,19 +106,7 @@ def run_instance(case: MultiCase, seed: int, cpsat_limit_s: float, repeats: int 
     w = multi_weights(case.uavs, case.nx, case.m, seed)
     out = [_exact(w, g, repeats) for g in case.rel_gaps]
     a, dt = timed(lambda: A.solve(w, "fast"), repeats)
-    out.append(
-        dict(
-            method="fast",
-            rel_gap=math.nan,
-            time_s=dt,
-            objective=float(a.objective),
-            bound=float(a.bound),
-            gap=float(a.gap),
-            status=str(a.status),
-            warned=False,
-            certified=None,
-        )
-    )
+    out.append(_row("fast", math.nan, dt, a, False, None))
     t, ub, dt, st = cpsat_plain(w, cpsat_limit_s)
     obj = float(A.objective_of(w, t)) if t is not None else math.nan
     cp = dict(

@@ -16,7 +16,7 @@ from marl_irs.assignment.multiclass import class_bound_cpsat, class_segments
 from marl_irs.channel import element_weights, served_weight
 from marl_irs.envs import build_config
 from marl_irs.sim import Simulator, channel_weights
-from marl_irs.sim.slot import fast_one_uav_slot
+from marl_irs.sim.slot import fast_product_slot
 
 
 def brute_force(w: np.ndarray) -> float:
@@ -142,7 +142,7 @@ def test_multi_uav_product_form_slot_agrees(n_uav, n_train):
     for _ in range(3):
         sim.step(torch.rand(b, n_uav, 3, generator=g) * 2 - 1)
     tpos, _ = sim.train_kinematics()
-    out = fast_one_uav_slot(cfg, sim.bs, sim.uav, tpos)
+    out = fast_product_slot(cfg, sim.bs, sim.uav, tpos)
     assert out is not None
     rates, train_of, counts = out
     w = channel_weights(cfg, sim.bs, sim.uav, tpos)

@@ -14,7 +14,7 @@ from marl_irs.config import EnvConfig, UAVConfig
 from marl_irs.geometry import TrainState
 from marl_irs.scenario import make_scenarios
 from marl_irs.sim import Simulator, reward_scale, slot_rates_and_counts
-from marl_irs.sim.slot import fast_one_uav_slot
+from marl_irs.sim.slot import fast_product_slot
 
 SMALL = ChannelParams(nx=3, ny=3)
 
@@ -164,7 +164,7 @@ def test_fused_one_uav_slot_equals_channel_then_solver(
     for k in range(6):
         sim.step(2.0 * torch.rand(b, 1, 3, generator=g, dtype=dtype) - 1.0)
         bs, uav, tpos = _near_states(sim, g, n_near if k % 2 else 0)
-        fused = fast_one_uav_slot(cfg, bs, uav, tpos)
+        fused = fast_product_slot(cfg, bs, uav, tpos)
         w = element_weights(bs, uav, tpos, cfg.channel)
         ref = solve(w, "fast")
         if fused is None:  # log(1 + g) not linear across some array (float64: at 1e-16)
@@ -195,7 +195,7 @@ def test_fused_one_uav_slot_equals_channel_then_solver(
         )
         assert torch.equal(sim.elements_per_train(), want)
     # several UAVs, or too few rows: the general path
-    assert fast_one_uav_slot(cfg, sim.bs[:10], sim.uav[:10], sim.train_kinematics()[0][:10]) is None
+    assert fast_product_slot(cfg, sim.bs[:10], sim.uav[:10], sim.train_kinematics()[0][:10]) is None
 
 
 def test_actions_clipped_speed_and_band():

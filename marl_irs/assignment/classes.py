@@ -21,6 +21,12 @@ FAST_MAX_CLASSES = 16
 CLASS_SWAP_ROUNDS = 4  # the default of :func:`.counts.class_counts`
 
 
+def _wide(device: torch.device) -> torch.dtype:
+    """The dtype of the exact sums: float64, float32 on MPS (no float64; as the channel's
+    small part)."""
+    return torch.float32 if device.type == "mps" else torch.float64
+
+
 def bound_finish(bound: Tensor, pos: Tensor, served_min: Tensor, n: int, m: int) -> Tensor:
     """Inflate a float-computed bound for rounding, 0 where some train has no weight, and never
     below the objective reached (``served_min``, which is itself valid: it is attained)."""
@@ -107,8 +113,8 @@ def fast_counts(w: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
         clean = one_class
     else:
         idx = seg.unsqueeze(-1).expand(b, n, m)
-        f64 = torch.float32 if dev.type == "mps" else torch.float64
-        csum = torch.zeros(b, g, m, dtype=f64, device=dev).scatter_add_(1, idx, w.to(f64))
+        wide = _wide(dev)
+        csum = torch.zeros(b, g, m, dtype=wide, device=dev).scatter_add_(1, idx, w.to(wide))
         ccnt = torch.zeros(b, g, dtype=dt, device=dev).scatter_add_(
             1, seg, torch.ones(b, n, dtype=dt, device=dev)
         )
@@ -168,7 +174,7 @@ def fast_factored(f: WeightFactors, n_uav: int = 1) -> tuple[Tensor, Tensor, Ten
     kb, nx, ny, m, kc = x.shape
     n = nx * ny
     dt, device = x.dtype, x.device
-    f64 = torch.float32 if device.type == "mps" else torch.float64  # as the channel's small part
+    f64 = _wide(device)
     certain = 2.0 * dev.amax(-1) <= math.log1p(FAST_CLASS_RTOL) - 1e-4  # rounding of x: ~1e-6
     if bool(certain.all()):
         one_class = certain

@@ -14,6 +14,20 @@ from marl_irs.assignment.base import BOUND_SLACK
 _CPSAT_SCALE = float(2**40)
 
 
+def deterministic_params(
+    prm, work_limit: float, time_left_s: float, relative_gap: float, seed: int | None
+) -> None:
+    """Set CP-SAT parameters ``prm`` for a machine-independent result: one worker, a fixed seed
+    (``seed`` or 0) and ``work_limit`` deterministic seconds (``max_deterministic_time``); a
+    wall-clock limit only where ``time_left_s`` is finite; stop at ``relative_gap``."""
+    prm.num_workers = 1
+    prm.max_deterministic_time = float(work_limit)
+    if math.isfinite(time_left_s):
+        prm.max_time_in_seconds = max(time_left_s, 1e-3)
+    prm.relative_gap_limit = relative_gap
+    prm.random_seed = 0 if seed is None else int(seed) % (2**31)
+
+
 def solve_cpsat(
     w: np.ndarray,
     hint: np.ndarray,
@@ -22,7 +36,7 @@ def solve_cpsat(
     rel_gap: float,
     deadline: float,
     seed: int | None,
-    work_limit: float | None = None,
+    work_limit: float,
 ) -> tuple[np.ndarray | None, float, str]:
     """Maximise the min over trains on ceil-scaled weights; return (assignment, float bound,
     status).
@@ -31,8 +45,7 @@ def solve_cpsat(
     ``Z <= Z* <= ub``) and scaled by ``s = 2^40 / lb``; ``W = floor(s w) + 1 >= s w``, so for
     every assignment ``Z_int >= s Z`` and CP-SAT's proven bound ``B`` gives ``Z* <= B / s``.
 
-    ``work_limit`` (CP-SAT deterministic seconds): with it, one worker and a fixed seed, so
-    the result does not depend on the machine (``deadline`` may be ``inf``).
+    Run by :func:`deterministic_params` (``deadline`` may be ``inf``).
     """
     from ortools.sat.python import cp_model  # first import ~1 s, counted against the deadline
 
@@ -73,18 +86,9 @@ def solve_cpsat(
         )
     model.maximize(z)
     solver = cp_model.CpSolver()
-    prm = solver.parameters
-    if math.isfinite(deadline):
-        prm.max_time_in_seconds = max(deadline - time.perf_counter(), 1e-3)
-    if work_limit is not None:
-        prm.max_deterministic_time = float(work_limit)
-        prm.num_workers = 1
-        prm.random_seed = 0
-    else:
-        prm.num_workers = 2 if c * m > 64 else 1
-    prm.relative_gap_limit = max(rel_gap, 0.0)
-    if seed is not None:
-        prm.random_seed = int(seed) % (2**31)
+    deterministic_params(
+        solver.parameters, work_limit, deadline - time.perf_counter(), max(rel_gap, 0.0), seed
+    )
     st = solver.solve(model)
     name = solver.status_name(st)
     if st not in (cp_model.OPTIMAL, cp_model.FEASIBLE):

@@ -130,12 +130,9 @@ def _solve_exact_one(
             t, served, lb = t2, s2, float(s2.min())
     stage = "bounds"
     if lb < ub * (1.0 - tol):
-        ub0 = ub
         t, lb, ub = _class_stage(w, t, lb, ub, tol, rel_gap, work, deadline, seed, info)
         served = served_by_train(w, t)
         if "classes" in info:
-            stage = "classes"
-        if ub < ub0 and lb < ub * (1.0 - tol) and "class_status" in info:
             stage = "classes"
     if (
         lb < ub * (1.0 - tol) and n <= 2000

@@ -23,10 +23,9 @@ import math
 import numpy as np
 
 from marl_irs.assignment.base import BOUND_SLACK
+from marl_irs.assignment.classes import FAST_CLASS_RTOL
+from marl_irs.assignment.cpsat import deterministic_params
 
-#: classes: consecutive elements whose weights for every train differ by less than this
-#: (relative) belong to one class (:func:`class_segments`; the ``fast`` rule)
-CLASS_RTOL = 0.05
 #: the class stage runs for at most this many classes
 MAX_CLASSES = 64
 #: integer scale of the class model: the warm-start objective maps to about this value
@@ -36,10 +35,10 @@ _SCALE = float(2**30)
 
 def class_segments(w: np.ndarray) -> np.ndarray:
     """Start index of every class ``[G + 1]`` (with ``N`` appended) of ``w [N, M]``: a new class
-    begins where some train's weight jumps by more than ``CLASS_RTOL`` from one element to the
-    next (the rule of :func:`marl_irs.assignment.classes.fast_counts`)."""
+    begins where some train's weight jumps by more than ``FAST_CLASS_RTOL`` from one element to
+    the next (the rule of :func:`marl_irs.assignment.classes.fast_counts`)."""
     a, b = w[1:], w[:-1]
-    jump = (np.abs(a - b) > CLASS_RTOL * np.maximum(a, b)).any(-1)
+    jump = (np.abs(a - b) > FAST_CLASS_RTOL * np.maximum(a, b)).any(-1)
     return np.concatenate([[0], np.flatnonzero(jump) + 1, [w.shape[0]]])
 
 
@@ -110,13 +109,7 @@ def class_bound_cpsat(
         )
     model.maximize(z)
     solver = cp_model.CpSolver()
-    prm = solver.parameters
-    prm.num_workers = 1
-    prm.max_deterministic_time = float(work_limit)
-    if math.isfinite(time_limit_s):
-        prm.max_time_in_seconds = max(time_limit_s, 1e-3)
-    prm.relative_gap_limit = max(0.1 * rel_gap, 0.0)
-    prm.random_seed = 0 if seed is None else int(seed) % (2**31)
+    deterministic_params(solver.parameters, work_limit, time_limit_s, max(0.1 * rel_gap, 0.0), seed)
     st = solver.solve(model)
     name = solver.status_name(st)
     if st not in (cp_model.OPTIMAL, cp_model.FEASIBLE):

@@ -34,6 +34,7 @@ import torch
 
 from marl_irs.assignment import FAST_CLASS_RTOL, FAST_MAX_CLASSES
 from marl_irs.assignment.counts_np import class_counts_np, class_swaps_np, fill_class, fill_levels
+from marl_irs.assignment.multiclass import class_segments
 from marl_irs.channel import LOG_CEIL, LOG_FLOOR, coherent_rate
 from marl_irs.config import EnvConfig
 from marl_irs.geometry import element_offsets
@@ -180,11 +181,9 @@ class SingleEnvKernels:
             size = np.full(u, un // u)
             csum = np.cumsum(w3, axis=2, dtype=np.float64)[:, :, -1]
         else:  # classes across or within UAVs: fast_counts' cuts
-            w0, w1 = wt[:, :-1], wt[:, 1:]
-            cuts = np.flatnonzero((np.abs(w1 - w0) > rtol * np.maximum(w1, w0)).any(0)) + 1
-            if cuts.size == 0 or cuts.size >= FAST_MAX_CLASSES:
+            starts = class_segments(wt.T)[:-1]
+            if starts.size == 1 or starts.size > FAST_MAX_CLASSES:
                 return None
-            starts = np.concatenate([[0], cuts])
             hi = np.maximum.reduceat(wt, starts, axis=1)
             if not bool((hi <= np.minimum.reduceat(wt, starts, axis=1) * (1.0 + rtol)).all()):
                 return None

@@ -30,7 +30,7 @@ __all__ = [
     "assign",
     "channel_weights",
     "elements_per_train",
-    "fast_one_uav_slot",
+    "fast_product_slot",
     "paper_template",
     "reward_scale",
     "slot_averaged",
@@ -109,7 +109,7 @@ def slot_rates_and_counts(
     assignment hands them over (the one-UAV ``fast`` slot), else ``None``."""
     method = method or cfg.assignment
     if method == "fast" and cfg.rate_model == "additive" and cfg.phase_bits is None:
-        out = fast_one_uav_slot(cfg, bs, uavs, trains)
+        out = fast_product_slot(cfg, bs, uavs, trains)
         if out is not None:
             return out
     w = channel_weights(cfg, bs, uavs, trains)
@@ -131,7 +131,7 @@ def slot_rates_and_counts(
     return rates, train_of, None
 
 
-def fast_one_uav_slot(
+def fast_product_slot(
     cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor
 ) -> tuple[Tensor, Tensor, Tensor] | None:
     """:func:`slot_rates` with the ``fast`` assignment and the additive model, from the
