@@ -15,6 +15,8 @@ env:
 
 seed: 0                   # one seed fixes env sampling, exploration, initialisation and updates
 threads: 1                # torch CPU threads (0 = torch default); 1 is fastest for these small nets on 2 cores
+device: cpu               # batched env, networks, replay buffer and updates: cpu | cuda | cuda:N | auto (cuda if
+                          # available); evaluation, the pettingzoo backend and CP-SAT stay on the CPU
 resume: null              # run directory (or checkpoint) to continue exactly where it stopped, in
                           # its own directory. Repeat the run's overrides: any other change that
                           # alters the run (seed, env, network, optim, buffer, eval, budgets) is
@@ -32,6 +34,8 @@ network:
   activation: relu        # relu | tanh | elu
   share_params: true      # one actor / one critic shared by all UAVs (parameter sharing)
   centralised_critic: true  # each UAV's Q sees every UAV's observation and action (CTDE)
+  arch: mlp               # mlp: MLPs on the flat observation (fixed U, M) | set: token encoders + mean/max pooling over
+                          # trains and other UAVs, one parameter set for any U and M (needs env.observation=relative)
 
 optim:
   lr_actor: 3.0e-4        # actor (policy) Adam learning rate
@@ -67,6 +71,8 @@ eval:
                           # solver default); instances it leaves uncertified: eval/<set>/<controller>/uncertified_slots
   oracle: true            # DP oracle on the paper scenario (1 UAV) for the optimality gap
   figure: true            # trajectory figure at each evaluation (PNG + wandb/tensorboard image)
+  reference: false        # score each layout (paper + held-out) against its own reference planner and greedy:
+                          # eval/<set>/reference_fraction, eval/<set>/over_greedy; per-layout values in summary.json
 
 checkpoint:
   every_batches: 50       # periodic checkpoints (0 = final only; SIGINT/SIGTERM always save one)

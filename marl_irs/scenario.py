@@ -138,6 +138,31 @@ def default_uav_start(cfg: EnvConfig, bs_m: Tensor, first_track: Tensor) -> Tens
     return out
 
 
+def su_start_m(cfg: EnvConfig, bs_m: Tensor, track_m: Tensor, altitude_m: float = 100.0) -> Tensor:
+    """The static SU positions ``[B, U, 3]`` of a batch of layouts: midway between each BS
+    (``bs_m [B, 3]``) and the nearest point of its first track (``track_m [B, P, 3]``, the
+    polyline's vertices), at ``altitude_m`` clamped to the band, UAVs spread along x by
+    ``max(2 min_separation, 20 m)`` (as :func:`default_uav_start`, on the exact segments)."""
+    a_m, b_m = track_m[:, :-1], track_m[:, 1:]
+    seg_m = b_m - a_m
+    bs = bs_m.unsqueeze(1)
+    t = (((bs - a_m) * seg_m).sum(-1) / (seg_m * seg_m).sum(-1).clamp_min(1e-12)).clamp(0.0, 1.0)
+    foot_m = a_m + t.unsqueeze(-1) * seg_m
+    dist_m = torch.linalg.vector_norm((foot_m - bs)[..., :2], dim=-1)
+    nearest = dist_m.argmin(-1)[:, None, None].expand(-1, 1, 3)
+    near_m = foot_m.gather(1, nearest).squeeze(1)  # [B, 3]
+    mid_m = 0.5 * (bs_m[:, :2] + near_m[:, :2])
+    z_m = min(max(altitude_m, cfg.uav.l_min_m), cfg.uav.l_max_m)
+    gap_m = max(2.0 * cfg.uav.min_separation_m, 20.0)
+    index = torch.arange(cfg.n_uav, dtype=bs_m.dtype, device=bs_m.device)
+    dx_m = (index - (cfg.n_uav - 1) / 2.0) * gap_m
+    out = torch.empty(bs_m.shape[0], cfg.n_uav, 3, dtype=bs_m.dtype, device=bs_m.device)
+    out[..., 0] = mid_m[:, None, 0] + dx_m
+    out[..., 1] = mid_m[:, None, 1]
+    out[..., 2] = z_m
+    return out
+
+
 def paper_scenario(
     cfg: EnvConfig,
     batch: int = 1,

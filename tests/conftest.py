@@ -14,3 +14,29 @@ def _one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _compiled_kernels_warm():
+    """Compile the numba class-count kernels (marl_irs.assignment.class_kernels, class_lp) for
+    both float dtypes once, before any test: on a fresh checkout (no numba cache) the first
+    call compiles for seconds, which would otherwise land inside a timed solver call (a test
+    with a wall-clock ``time_limit_s``)."""
+    import numpy as np
+
+    from marl_irs.assignment.counts_np import class_counts_batch, class_swaps_batch
+
+    rng = np.random.default_rng(0)
+    for dt in (np.float32, np.float64):
+        h = (rng.random((2, 3, 4)) + 0.5).astype(dt)
+        cnt = np.full((2, 3), 5, dtype=dt)
+        kk = class_counts_batch(h, cnt)
+        class_swaps_batch(kk, h, 4)
+    from marl_irs.assignment import solve
+
+    for dt in (torch.float32, torch.float64):  # the exact method's class stage (class_lp)
+        w = torch.cat([torch.full((6, 3), 1.0), torch.full((6, 3), 2.0)]) * torch.tensor(
+            [1.0, 1.3, 0.7]
+        )
+        solve(w.to(dt), "exact")
+    yield

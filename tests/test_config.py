@@ -83,6 +83,10 @@ def test_presets_differ_as_documented():
     assert load("random").replace(layout="paper") == EnvConfig()
     multi = load("multi")
     assert (multi.n_uav, multi.n_train, multi.layout, multi.n_elements) == (4, 8, "random", 400)
+    # a non-paper preset: rho0 derived from lambda (free space at d0), -55.96 dB at 2 cm
+    assert multi.channel.rho0_db is None
+    free_space_db = 20 * math.log10(0.02 / (4 * math.pi))
+    assert multi.channel.rho0_db_used == pytest.approx(free_space_db, abs=1e-9)
     real = load("realistic")
     assert real.channel.pathloss == "tang" and real.rate_model == "coherent"
     assert real.channel.n_elements == 1024

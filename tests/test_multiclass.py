@@ -12,8 +12,9 @@ import pytest
 import torch
 
 from marl_irs import assignment as A
-from marl_irs.assignment.multiclass import class_bound_cpsat, class_segments
-from marl_irs.channel import element_weights, served_weight
+from marl_irs.assignment.classes import fast_factored
+from marl_irs.assignment.multiclass import class_bound_cpsat, class_lp_bound, class_segments
+from marl_irs.channel import additive_weight_factors, element_weights, served_weight
 from marl_irs.envs import build_config
 from marl_irs.sim import Simulator, channel_weights
 from marl_irs.sim.slot import fast_product_slot
@@ -81,6 +82,9 @@ def test_class_model_bound_is_valid(sizes, m):
             assert status == "OPTIMAL"
             assert bound >= opt * (1 - 1e-12)
             assert (counts.sum(1) == np.array(sizes)).all()
+            # its LP relaxation's dual bound too (no search), and it is not below CP-SAT's
+            lp = class_lp_bound(w, starts, k0, w.sum(0).min())
+            assert lp >= opt * (1 - 1e-12) and lp >= bound * (1 - 1e-9)
 
 
 def test_class_segments_follow_the_uavs():
@@ -152,3 +156,29 @@ def test_multi_uav_product_form_slot_agrees(n_uav, n_train):
     assert counts.shape == (b, n_uav, n_train) and bool((counts.sum(-1) == 100).all())
     close = ((rates.amin(-1) / ref.objective) - 1).abs() <= 1e-5
     assert float(close.double().mean()) >= 0.97
+
+
+@pytest.mark.parametrize("n_uav,n_train", [(2, 4), (3, 5), (4, 8)])
+def test_multi_uav_product_form_kernels_equal_torch_ops(n_uav, n_train):
+    """The several-UAV product-form slot on the CPU (compiled element sums) against the torch
+    ops that other devices run, on the same factors: the same class counts, train_of and
+    one-class flags, the served weights to float rounding (float32: in float64 the product form
+    does not apply at the paper's power)."""
+    dtype = torch.float32
+    cfg = build_config(n_uav=n_uav, n_train=n_train)
+    b = 96
+    sim = Simulator(cfg, b, seed=6, dtype=dtype, executor="torch")
+    g = torch.Generator().manual_seed(6)
+    for _ in range(2):
+        sim.step(torch.rand(b, n_uav, 3, generator=g, dtype=dtype) * 2 - 1)
+    tpos, _ = sim.train_kinematics()
+    f = additive_weight_factors(sim.bs, sim.uav, tpos, cfg.channel)
+    assert f is not None
+    t_k, s_k, k_k, one_k = fast_factored(f, n_uav)
+    f = additive_weight_factors(sim.bs, sim.uav, tpos, cfg.channel)  # x is a scratch buffer
+    t_t, s_t, k_t, one_t = fast_factored(f, n_uav, compiled=False)
+    assert torch.equal(k_k, k_t) and torch.equal(t_k, t_t) and torch.equal(one_k, one_t)
+    assert s_k.dtype == s_t.dtype == dtype
+    torch.testing.assert_close(s_k, s_t, rtol=2e-6, atol=0)
+    w = channel_weights(cfg, sim.bs, sim.uav, tpos).double()
+    torch.testing.assert_close(s_k.double(), served_weight(w, t_k), rtol=2e-6, atol=0)

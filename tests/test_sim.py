@@ -77,6 +77,7 @@ def test_rollout_recomputed_from_channel_and_assignment(n_uav, model, bits):
         uav=UAVConfig(separation="none"),
         rate_model=model,
         phase_bits=bits,
+        inter_uav="coherent",  # in-phase across UAVs: one solve() on the element amplitudes
     )
     b = 5
     sim = Simulator(cfg, b, seed=3)

@@ -42,6 +42,7 @@ def test_phase_update_executors_agree_and_match_the_channel(n_uav):
         cfg.channel,
         phase_trains_sub=train_positions_at(tr, t_ref),
         model="coherent",
+        inter_uav=cfg.inter_uav,  # the default, incoherent: several UAVs add in power
     )
     assert torch.allclose(sim.rates_bps.double(), want.double(), rtol=1e-6)
 

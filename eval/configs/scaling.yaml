@@ -18,11 +18,14 @@ train:
   total_frames: 200000    # SAC budget per point (env-steps)
   seed: 0
   eval_every_batches: 2   # training evaluations: the curve "time to target" is read from
+  checkpoint_every_batches: 0  # periodic checkpoints of the point's training (0 = final only); > 0: a
+                          # cut-off sweep rerun with the same hydra.sweep.dir continues the point from its newest one
   overrides: []           # extra train/sac.py overrides
 
 eval:
   assignment: fast        # assignment of every method's evaluation (exact: CP-SAT per slot)
   oracle_max_uav: 1       # DP oracle only up to this many UAVs (coordinate ascent is slow)
+  reference_max_uav: 4    # reference planner (learned / reference, time to target) up to this many UAVs
   target_fraction: 0.9    # training time to this fraction of the best non-oracle controller
   env_batch: 64           # env-steps/s measured with this many environments
   assign_slots: 5         # assignment-time instances (slots of the paper scenario)

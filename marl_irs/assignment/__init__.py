@@ -60,7 +60,9 @@ Layout (each module imports only those before it in this list): :mod:`.base` (re
 warnings, tolerances), :mod:`.bounds`, :mod:`.heuristics`, :mod:`.cpsat`, :mod:`.counts`,
 :mod:`.classes`, :mod:`.refine`, :mod:`.fast`, :mod:`.multiclass`, :mod:`.exact`, :mod:`.fixed`,
 :mod:`.wrappers`
-(``phases`` / ``rates``) and :mod:`.api` (:func:`solve`, :func:`objective_of`).
+(``phases`` / ``rates``), :mod:`.api` (:func:`solve`, :func:`objective_of`), then
+:mod:`.incoherent_exact` and :mod:`.incoherent` (:func:`solve_incoherent`: the max-min when
+several UAVs' signals add in power, docs/model.md "Combining across UAVs").
 """
 
 from marl_irs.assignment.api import (
@@ -93,6 +95,12 @@ from marl_irs.assignment.classes import (
 from marl_irs.assignment.counts import count_split
 from marl_irs.assignment.exact import CPSAT_MAX_PAIRS, DEFAULT_WORK_LIMIT, LP_NEWTON_MIN_N
 from marl_irs.assignment.fast import FAST_CHUNK
+from marl_irs.assignment.incoherent import (
+    INCOHERENT_ROUNDS_PER_PAIR,
+    incoherent_served,
+    solve_incoherent,
+)
+from marl_irs.assignment.incoherent_exact import INCOHERENT_ELEMENT_MAX_PAIRS
 from marl_irs.assignment.refine import FAST_REFINE_GAP
 from marl_irs.assignment.wrappers import phases, rates
 
@@ -110,6 +118,8 @@ __all__ = [
     "FAST_CLASS_RTOL",
     "FAST_MAX_CLASSES",
     "FAST_REFINE_GAP",
+    "INCOHERENT_ELEMENT_MAX_PAIRS",
+    "INCOHERENT_ROUNDS_PER_PAIR",
     "LP_NEWTON_GROUPS",
     "LP_NEWTON_MIN_N",
     "LP_NEWTON_MU",
@@ -118,10 +128,12 @@ __all__ = [
     "count_bound",
     "count_split",
     "fast_factored",
+    "incoherent_served",
     "lagrangian_bound",
     "objective_of",
     "phases",
     "rates",
     "solve",
     "solve_fast_unchecked",
+    "solve_incoherent",
 ]

@@ -6,10 +6,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import Tensor
 
+from marl_irs.assignment.class_sums import block_sums, row_sums
 from marl_irs.assignment.counts import blocks_to_trains, class_counts, count_split
+from marl_irs.assignment.counts_np import CLASS_SWAP_ROUNDS  # noqa: F401 (re-exported)
 from marl_irs.channel import WeightFactors, block_rows
 
 #: ``fast``: consecutive elements whose total weights differ by less than this (relative) are
@@ -17,8 +20,6 @@ from marl_irs.channel import WeightFactors, block_rows
 FAST_CLASS_RTOL = 0.05
 #: ``fast``: at most this many classes per instance (weights with more go to the refinement).
 FAST_MAX_CLASSES = 16
-#: ``fast`` with several classes: at most this many class trades per class and train
-CLASS_SWAP_ROUNDS = 4  # the default of :func:`.counts.class_counts`
 
 
 def _wide(device: torch.device) -> torch.dtype:
@@ -150,7 +151,9 @@ def _unblock(x: Tensor, rows: int) -> Tensor:
     return x.movedim(-1, 1).reshape(kb * kc, m)[:rows]
 
 
-def fast_factored(f: WeightFactors, n_uav: int = 1) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+def fast_factored(
+    f: WeightFactors, n_uav: int = 1, compiled: bool = True
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """``fast`` for instances of ``n_uav`` IRSs each from the weights' product form
     ``w = x * head`` (:func:`marl_irs.channel.additive_weight_factors`, one row per UAV and
     instance, ``K = B * n_uav``), without forming ``[B, n_uav * N, M]``: what
@@ -164,6 +167,10 @@ def fast_factored(f: WeightFactors, n_uav: int = 1) -> tuple[Tensor, Tensor, Ten
     (:func:`blocks_to_trains`). A train's served weight is ``head`` times the sum of ``x``
     over its block, the difference of two prefix sums: within a row of the array by one small
     matmul with a triangular matrix, across rows in float64.
+
+    Several UAVs on the CPU (``compiled``, the default): the sums by the compiled kernels of
+    :mod:`.class_sums` instead (:func:`_factored_classes_cpu`); ``compiled=False`` runs the
+    torch ops, as other devices do (the same counts and ``train_of``; tests/test_multiclass.py).
 
     Returns ``train_of [B, n_uav * N]``, served ``[B, M]`` (the same as the multiplied-out
     weights' to float rounding), the counts per UAV and train ``[B, n_uav, M]`` (float,
@@ -183,6 +190,8 @@ def fast_factored(f: WeightFactors, n_uav: int = 1) -> tuple[Tensor, Tensor, Ten
         hmax = _unblock((xv.amax(1) * head.view(kb, m, kc)), rows)
         hmin = _unblock((xv.amin(1) * head.view(kb, m, kc)), rows)
         one_class = _one_class(hmax, hmin)
+    if n_uav > 1 and compiled and device.type == "cpu":
+        return _factored_classes_cpu(x, head, rows, n_uav, one_class)
     tri = torch.ones(ny, ny, dtype=dt, device=device).tril_()
     # inclusive prefix sums along each row of the array: cinc[.., i, j, ..] = sum_{j' <= j} x
     cinc = torch.matmul(tri, x.view(kb * nx, ny, m * kc)).view(kb, n, m, kc)
@@ -217,3 +226,26 @@ def fast_factored(f: WeightFactors, n_uav: int = 1) -> tuple[Tensor, Tensor, Ten
         served = served.view(b, n_uav, m).sum(1)
         one_class = one_class.view(b, n_uav).all(-1)
     return train_of, served, k.view(b, n_uav, m), one_class
+
+
+def _factored_classes_cpu(
+    x: Tensor, head: Tensor, rows: int, n_uav: int, one_class: Tensor
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """:func:`fast_factored` for several UAVs on the CPU, by the compiled sums of
+    :mod:`.class_sums` on numpy views of ``x`` and ``head`` (no ``[Kb, N, M, Kc]``-sized torch
+    temporaries): the same class means (an exact float64 sum for one-class rows), the same
+    counts, blocks and ``train_of``; each train's served weight summed in float64 and rounded
+    once."""
+    kb, nx, ny, m, kc = x.shape
+    n = nx * ny
+    dt = x.dtype
+    xv = x.detach().view(kb, n, m, kc).numpy()
+    hv = head.detach().view(kb, m, kc).numpy().astype(np.float64)
+    xsum = row_sums(xv)  # [Kb, M, Kc] float64
+    hmean = _unblock(torch.from_numpy(xsum * hv / n), rows).to(dt).clamp_min(torch.finfo(dt).tiny)
+    b = rows // n_uav
+    cnt = torch.full((b, n_uav), float(n), dtype=dt)
+    k = class_counts(hmean.view(b, n_uav, m), cnt).view(rows, m)
+    served, train_of = block_sums(xv, hv, k.numpy(), n_uav)
+    served = torch.from_numpy(served).to(dt)
+    return torch.from_numpy(train_of), served, k.view(b, n_uav, m), one_class.view(b, n_uav).all(-1)

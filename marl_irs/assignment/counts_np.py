@@ -1,11 +1,34 @@
-"""The ``fast`` class counts for one instance in numpy (``B = 1``): :func:`class_counts_np` is
-:func:`marl_irs.assignment.counts.class_counts` (the water-fill onto the levels, then the class
-trades) for one instance, with the same candidates, tie order, acceptance test and arithmetic
-in the weights' dtype, so that it returns the same counts (tests/test_sim_single.py checks 400
-random instances per dtype). At ``B = 1`` every eager torch operation costs ~2-5 µs of
-dispatch; these run on Python floats and small numpy arrays instead. Used by the simulator's
-one-environment kernels (:mod:`marl_irs.sim.single`) and by ``exact``'s class stage (its warm
-start)."""
+"""Class counts for several classes of alike elements (one per UAV-IRS): the counts
+``k[g, m]`` of elements of class ``g`` serving train ``m`` that maximise
+``min_m sum_g k[g, m] h[g, m]`` (eq. 9 at class level, on the class mean weights ``h``),
+computed by the compiled (numba) kernels of :mod:`.class_lp` and :mod:`.class_kernels`.
+
+One implementation for every caller: the batched ``fast`` method (:func:`.counts.class_counts`
+passes numpy views of its tensors to :func:`class_counts_batch`), the single-environment slot
+(:mod:`marl_irs.sim.single`) and ``exact``'s class stage (its warm start) call the same kernel,
+so the executors give the same counts. Per instance:
+
+1. the LP relaxation (counts real, ``sum_m k[g, m] <= |g|``) by the revised primal simplex
+   (float64, ``G + M`` rows: a few µs);
+2. its counts rounded down; the elements that leaves one at a time to the worst train, from
+   the class that serves it best;
+3. trades between the worst train ``b`` and each other train ``a`` until none lifts ``b``: ``x``
+   elements of class ``u`` move from ``a`` to ``b`` and ``y`` of the class ``v*(a)`` on ``b`` with
+   the largest ``h_va / h_vb`` go back, the best ``(u, a, x, y)`` over the integer box (its
+   corners and the points where the two levels meet, rounded both ways), made if it lifts the
+   pair's lower level above ``s_b (1 + 4 eps)``; at most ``CLASS_SWAP_ROUNDS * G * M`` trades.
+   The other trains are untouched, so the sorted levels rise lexicographically.
+
+Where the simplex does not finish (a pivot cap against cycling) the start is the sequential
+fill (class by class, water-filled onto the levels the classes before it reached). For one
+class the water-fill from empty trains is the optimum. The result is never below the rounded
+LP's objective, so never below the LP value minus one element of every class per train
+(``Z_LP - max_m sum_g h[g, m]``). Deterministic: fixed scan orders, strict comparisons. The
+trades run in the weights' dtype (float32 or float64), the LP in float64.
+
+:func:`fill_levels` / :func:`fill_class` (pure Python, one class) serve the one-UAV
+single-environment slot, where a call into a kernel costs as much as the whole fill.
+"""
 
 from __future__ import annotations
 
@@ -13,9 +36,21 @@ import math
 
 import numpy as np
 
-from marl_irs.assignment.classes import CLASS_SWAP_ROUNDS
+from marl_irs.assignment.class_kernels import counts_kernel, swaps_kernel
+from marl_irs.assignment.class_lp import lp_counts_batch
 
-__all__ = ["class_counts_np", "class_swaps_np", "fill_class", "fill_levels"]
+__all__ = [
+    "CLASS_SWAP_ROUNDS",
+    "class_counts_batch",
+    "class_counts_np",
+    "class_swaps_batch",
+    "class_swaps_np",
+    "fill_class",
+    "fill_levels",
+]
+
+#: ``fast`` with several classes: at most this many class trades per class and train
+CLASS_SWAP_ROUNDS = 4
 
 _SHRINK: dict = {}  # fill_class's 1 - 16 eps per dtype
 
@@ -70,129 +105,61 @@ def fill_levels(s: list, h: list, cnt: int, shrink: float) -> list[int]:
     return k
 
 
-#: class_swaps_np's candidates per (u, a), candidate-major, and torch's index of each among
-#: _swap_round's 11 (0, 1, 2: x = floor, floor + 1, x_max at y = 0; 3, 4, 6: the same at
-#: y = y_max; 9, 10: y = floor, floor + 1 at x = x_max). Torch's 5, 7, 8 move nothing to the
-#: worst train (x = 0): their level is at most s_b, so they never pass the acceptance test.
-_INF = np.inf
-_FORCE = np.array([[0, 0, _INF, 0, 0, _INF, _INF, _INF], [-_INF] * 3 + [_INF] * 3 + [0, 0]])
-_OFF = np.array([[0.0, 1, 0, 0, 1, 0, 0, 0], [0.0, 0, 0, 0, 0, 0, 0, 1]])  # floor + 1 columns
-_COLB = np.array([0.0, 0, 0, 1, 1, 0, 0, 0])  # the x edge at y = y_max
+_CONSTANTS: dict = {}  # kernel_constants per dtype
 
 
-def _levels(kk: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """``(kk * h).sum(0)`` in the order torch sums ``[1, G, M]`` over ``G`` on the CPU:
-    sequential up to 4 classes, else its cascade sum (4 interleaved partial sums, the
-    leftover rows into the first, then the partials in order)."""
-    p = kk * h
-    g = p.shape[0]
-    if g > 4:
-        q = g // 4
-        acc = np.add.reduce(p[: 4 * q].reshape(q, 4, -1), axis=0)  # sequential over q
-        p = [acc[0], *p[4 * q :], *acc[1:]]
-    s = p[0]
-    for x in p[1:]:
-        s = s + x
-    return s
+def kernel_constants(dt: np.dtype) -> np.ndarray:
+    """The kernels' float constants in ``dt``: ``[0, 1, 1 - 16 eps, 1 + 4 eps, inf]`` (made
+    once per dtype; read-only)."""
+    out = _CONSTANTS.get(dt)
+    if out is None:
+        eps = float(np.finfo(dt).eps)
+        out = np.array([0.0, 1.0, 1.0 - 16.0 * eps, 1.0 + 4.0 * eps, np.inf], dtype=dt)
+        out.flags.writeable = False
+        _CONSTANTS[dt] = out
+    return out
 
 
-def class_swaps_np(kk: np.ndarray, h: np.ndarray, rounds: int) -> np.ndarray:
-    """:func:`marl_irs.assignment.counts.class_swaps` for one instance: counts ``kk [G, M]``
-    improved by trades between the worst train ``b`` and each other train ``a`` for class
-    weights ``h [G, M] > 0``, at most ``rounds`` rounds; a new float array.
-
-    As torch's ``_swap_round``: ``x`` of class ``u`` from ``a`` to ``b`` and ``y`` of the class
-    ``v*(a)`` on ``b`` with the largest ``h_va / h_vb`` back, the same candidates evaluated with
-    the same operations in ``h``'s dtype, the first best in torch's (candidate, u, a) order,
-    made when its level exceeds ``s_b (1 + 4 eps)``; stops at the first round without one."""
-    (g, m), dt = h.shape, h.dtype
-    kk = kk.astype(dt)
-    if m < 2 or rounds <= 0:
-        return kk
-    grow = dt.type(1.0 + 4.0 * float(np.finfo(dt).eps))
-    # per column: +inf pins x (row 0) / y (row 1) to its upper end after clipping, -inf to 0
-    force4 = np.broadcast_to(_FORCE.astype(dt)[:, :, None, None], (2, 8, g, m))
-    off4 = _OFF.astype(dt)[:, :, None, None]
-    colb2 = _COLB.astype(dt)[:, None]
-    ar_g, ar_m = np.arange(g)[:, None], np.arange(m)
-    su_all = h[None] + h.T[:, :, None]  # [b, G, M]: h_ua + h_ub
-    num, z = np.empty((2, 2, 8, g, m), dt)
-    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # inf as torch's
-        for _ in range(rounds):
-            if not _swap_round(kk, h, (force4, off4, colb2, ar_g, ar_m, su_all, num, z), grow):
-                break
-    return kk
+def _check_float(h: np.ndarray) -> np.ndarray:
+    """``h`` C-contiguous; a clear error for a dtype the kernels do not take."""
+    if h.dtype not in (np.float32, np.float64):
+        raise TypeError(f"class weights must be float32 or float64, got {h.dtype}")
+    return np.ascontiguousarray(h)
 
 
-def _swap_round(kk: np.ndarray, h: np.ndarray, ws: tuple, grow: np.floating) -> bool:
-    """One round of :func:`class_swaps_np` on ``kk`` in place (``ws``: its work arrays);
-    whether it made a trade."""
-    force4, off4, colb2, ar_g, ar_m, su_all, num, z = ws
-    g, m = h.shape
-    s = _levels(kk, h)
-    b = int(s.argmin())
-    sb = s[b]
-    hb, kb = h[:, b], kk[:, b]
-    eff = h / hb[:, None]
-    eff[kb <= 0] = -1.0
-    vs = eff.argmax(0)  # [M] v*(a), the first best class
-    hva, hvb = h[vs, ar_m], hb[vs]
-    ymax = np.where(eff[vs, ar_m] > 0, kb[vs], 0.0).astype(h.dtype, copy=False)
-    su = su_all[b]
-    sv = hva + hvb  # [M]
-    diff = s - sb
-    # x edges: (diff + y (h_va + h_vb)) / (h_ua + h_ub); y edges: (x_max (..) - diff) / (..)
-    t0 = colb2 * (ymax * sv)
-    t0 += diff
-    np.add(t0[:, None, :], force4[0], out=num[0])
-    t1 = kk * su
-    t1 -= diff
-    np.add(t1, force4[1], out=num[1])
-    np.divide(num[0], su, out=z[0])
-    np.divide(num[1], sv, out=z[1])
-    np.floor(z, out=z)
-    z += off4
-    np.maximum(z, 0.0, out=z)
-    np.minimum(z[0], kk, out=z[0])
-    np.minimum(z[1], ymax, out=z[1])
-    x, y = z[0], z[1]
-    f1 = s - x * h
-    f1 += y * hva
-    f2 = x * hb[:, None]
-    f2 += sb
-    f2 -= y * hvb
-    lo = np.minimum(f1, f2)
-    lo[:, :, b] = -np.inf
-    lo[3:, ar_g == vs] = -np.inf  # u == v* with y > 0
-    i = int(lo.argmax())
-    if not lo.flat[i] > sb * grow:
-        return False
-    r = i % (g * m)
-    u, a = divmod(r, m)
-    xi, yi, v = x.flat[i], y.flat[i], int(vs[a])
-    kk[u, a] -= xi
-    kk[u, b] += xi
-    kk[v, b] -= yi
-    kk[v, a] += yi
-    return True
+def class_counts_batch(
+    h: np.ndarray, cnt: np.ndarray, rounds_per_pair: int = CLASS_SWAP_ROUNDS
+) -> np.ndarray:
+    """Counts ``[B, G, M]`` (``h``'s float dtype, integral; row ``g`` sums to ``cnt[:, g]``) of
+    ``G`` classes of alike elements with class weights ``h [B, G, M] > 0`` and sizes
+    ``cnt [B, G]`` (integral): the module docstring's LP start, placement and at most
+    ``rounds_per_pair * G * M`` trades per instance."""
+    h = _check_float(h)
+    b, g, m = h.shape
+    c = np.ascontiguousarray(cnt, dtype=h.dtype).reshape(b, g)
+    out = np.empty_like(h)
+    kf = np.empty((b, g, m))
+    lp_ok = np.empty(b, dtype=np.bool_)
+    lp_counts_batch(h, c, kf, lp_ok)
+    counts_kernel(h, c, kf, lp_ok, kernel_constants(h.dtype), int(rounds_per_pair) * g * m, out)
+    return out
 
 
 def class_counts_np(h: np.ndarray, cnt) -> np.ndarray:
-    """Counts ``kk [G, M]`` (int64, row ``g`` sums to ``cnt[g]``) of ``G`` classes of alike
-    elements with class weights ``h [G, M] > 0`` (float32 or float64): one instance of
-    :func:`marl_irs.assignment.counts.class_counts` (default rounds): :func:`fill_levels` class
-    by class onto the levels before, then :func:`class_swaps_np` (``G > 1``)."""
-    (g, m), dt = h.shape, h.dtype
-    shrink = 1.0 - 16.0 * float(np.finfo(dt).eps)
-    rows = h.tolist() if dt == np.float64 else list(h)  # scalars that round as torch does
-    acc = [0.0 * rows[0][0]] * m
-    ks = []
-    for j in range(g):
-        hj = rows[j] if dt == np.float64 else list(rows[j])
-        k = fill_levels(acc, hj, int(cnt[j]), shrink)
-        acc = [x + kj * y for x, kj, y in zip(acc, k, hj)]
-        ks.append(k)
-    kk = np.array(ks, dtype=dt)
-    if g > 1:
-        kk = class_swaps_np(kk, h, CLASS_SWAP_ROUNDS * g * m)
-    return kk.astype(np.int64)
+    """:func:`class_counts_batch` for one instance ``h [G, M]``, ``cnt [G]``: int64 counts."""
+    return class_counts_batch(h[None], np.asarray(cnt)[None])[0].astype(np.int64)
+
+
+def class_swaps_batch(kk: np.ndarray, h: np.ndarray, rounds: int) -> np.ndarray:
+    """The trades alone (module docstring, step 3) on counts ``kk [B, G, M]`` for class weights
+    ``h [B, G, M] > 0``: at most ``rounds`` per instance; a new array in ``h``'s dtype."""
+    h = _check_float(h)
+    out = np.array(kk, dtype=h.dtype, copy=True, order="C")
+    if h.shape[1] > 1 and h.shape[2] > 1 and rounds > 0:
+        swaps_kernel(out, h, kernel_constants(h.dtype), int(rounds))
+    return out
+
+
+def class_swaps_np(kk: np.ndarray, h: np.ndarray, rounds: int) -> np.ndarray:
+    """:func:`class_swaps_batch` for one instance ``kk, h [G, M]``."""
+    return class_swaps_batch(kk[None], h[None], rounds)[0]

@@ -35,6 +35,7 @@ from marl_irs.assignment.multiclass import (
     MAX_CLASSES,
     class_bound_cpsat,
     class_counts_of,
+    class_lp_bound,
     class_segments,
     realize_class_counts,
 )
@@ -90,6 +91,14 @@ def _class_stage(
         if lb >= ub * (1.0 - tol):
             break
         k0 = class_counts_of(starts, t, m)
+        # the class model's LP bound first (valid, ~10 µs): it certifies where the class
+        # model is nearly integral (large classes); CP-SAT otherwise
+        blp = class_lp_bound(w, starts, k0, ub)
+        info["class_lp_bound"] = min(blp, info.get("class_lp_bound", math.inf))
+        ub = min(ub, blp)
+        if lb >= ub * (1.0 - tol):
+            info["class_status"] = "LP"
+            break
         bc, kc, st = class_bound_cpsat(
             w, starts, k0, lb, ub, rel_gap, work, deadline - time.perf_counter(), seed
         )

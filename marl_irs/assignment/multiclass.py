@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 from marl_irs.assignment.base import BOUND_SLACK
+from marl_irs.assignment.class_lp import lp_counts
 from marl_irs.assignment.classes import FAST_CLASS_RTOL
 from marl_irs.assignment.cpsat import deterministic_params
 
@@ -51,6 +52,55 @@ def class_counts_of(starts: np.ndarray, t: np.ndarray, m: int) -> np.ndarray:
     return out
 
 
+def _tangents(
+    w: np.ndarray, starts: np.ndarray, k0: np.ndarray, ub: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The class model's tangents (module docstring) at the counts ``k0 [G, M]`` on the weights
+    capped at ``ub``: offsets ``c [G, M] >= 0`` and slopes ``d [G, M]`` with
+    ``P_gm(k) <= c[g, m] + k d[g, m]`` for every count ``k`` (``P_gm``: the sum of class ``g``'s
+    ``k`` largest weights for train ``m``)."""
+    g, m = k0.shape
+    sizes = np.diff(starts)
+    w = np.minimum(w, ub)
+    tang_c = np.zeros((g, m))
+    tang_d = np.zeros((g, m))
+    for c in range(g):
+        part = -np.sort(-w[starts[c] : starts[c + 1]], axis=0)  # [n_c, M] descending
+        pref = np.concatenate([np.zeros((1, m)), np.cumsum(part, 0)], 0)
+        a = k0[c]
+        d = part[np.minimum(a, sizes[c] - 1), np.arange(m)]
+        tang_d[c] = d
+        tang_c[c] = np.maximum(pref[a, np.arange(m)] - a * d, 0.0)
+    return tang_c, tang_d
+
+
+def class_lp_bound(w: np.ndarray, starts: np.ndarray, k0: np.ndarray, ub: float) -> float:
+    """A valid upper bound on eq. 9's optimum for ``w`` from the LP relaxation of the class model
+    (tangents at ``k0``, weights capped at ``ub``), with no search: for any ``lam >= 0`` summing
+    to 1, every assignment has ``Z <= sum_m lam_m L_m <= sum_m lam_m C_m + sum_g |g| max_m
+    lam_m d[g, m]`` (``L_m <= C_m + sum_g k[g, m] d[g, m]`` the tangent model's level of train
+    ``m``, ``C_m = sum_g c[g, m]``). ``lam``: the LP's dual prices (revised simplex,
+    :func:`.class_lp.lp_counts`); the bound is that expression evaluated in float64 and
+    inflated by ``BOUND_SLACK`` (so valid whatever the simplex's rounding)."""
+    g, m = k0.shape
+    tang_c, tang_d = _tangents(w, starts, k0, ub)
+    off = tang_c.sum(0)
+    sizes = np.diff(starts).astype(np.float64)
+    lam = np.zeros(m)
+    lp_counts(
+        tang_d.copy(),  # scaled in place
+        sizes,
+        off,
+        np.zeros((m + g, m + g)),
+        np.zeros(m + g),
+        np.zeros(m + g, dtype=np.int64),
+        np.zeros((g, m)),
+        lam,
+    )
+    bound = float(lam @ off + sizes @ (tang_d * lam).max(1))
+    return bound * (1.0 + BOUND_SLACK)
+
+
 def class_bound_cpsat(
     w: np.ndarray,
     starts: np.ndarray,
@@ -76,16 +126,7 @@ def class_bound_cpsat(
 
     g, m = k0.shape
     sizes = np.diff(starts)
-    w = np.minimum(w, ub)
-    tang_c = np.zeros((g, m))
-    tang_d = np.zeros((g, m))
-    for c in range(g):
-        part = -np.sort(-w[starts[c] : starts[c + 1]], axis=0)  # [n_c, M] descending
-        pref = np.concatenate([np.zeros((1, m)), np.cumsum(part, 0)], 0)
-        a = k0[c]
-        d = part[np.minimum(a, sizes[c] - 1), np.arange(m)]
-        tang_d[c] = d
-        tang_c[c] = np.maximum(pref[a, np.arange(m)] - a * d, 0.0)
+    tang_c, tang_d = _tangents(w, starts, k0, ub)
     s = _SCALE / max(lb, 1e-300)
     ci = np.ceil(tang_c * s).astype(np.int64)
     di = np.ceil(tang_d * s).astype(np.int64)

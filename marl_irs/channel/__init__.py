@@ -41,10 +41,13 @@ from marl_irs.channel.motion import (
 from marl_irs.channel.phases import element_phases, los_phase, quantize_phase
 from marl_irs.channel.rates import (
     coherent_rate,
+    incoherent_amplitude,
+    incoherent_rate,
     phased_rates,
     rates_from_weights,
     served_weight,
     train_rates,
+    uav_amplitude_sums,
 )
 from marl_irs.channel.snr import far_field_log_error_bound, log_element_snr
 from marl_irs.channel.weights import (
@@ -94,6 +97,8 @@ __all__ = [
     "element_weights",
     "far_field_log_error_bound",
     "free_space_rho0_db",
+    "incoherent_amplitude",
+    "incoherent_rate",
     "log_element_snr",
     "los_phase",
     "pattern_gain",
@@ -106,5 +111,6 @@ __all__ = [
     "substep_times",
     "train_positions_at",
     "train_rates",
+    "uav_amplitude_sums",
     "update_period_table",
 ]

@@ -99,10 +99,12 @@ def stale_phase_rates(
     phase_trains: Tensor | None = None,
     phase_uavs: Tensor | None = None,
     phase_bits: int | None = None,
+    inter_uav: str = "coherent",
 ) -> Tensor:
     """Coherent train rates ``[..., M]`` at ``bs``, ``uavs``, ``trains`` when every element's
     phase co-phases its train at ``phase_trains`` seen from ``phase_uavs`` (the positions at
     the last refresh; ``None``: the current ones, i.e. :func:`train_rates` co-phased).
+    ``inter_uav="incoherent"``: the UAVs' signals add in power (:func:`phased_rates`).
 
     All inputs share one batch shape ``[...]`` (``bs [..., 3]``, ``uavs [..., U, 3]``,
     ``trains [..., M, 3]``, ``train_of [..., U*N]``); float64 advised (LoS phases of km paths).
@@ -113,7 +115,8 @@ def stale_phase_rates(
     amp = element_weights(bs, uavs, trains, p, "coherent")
     psi = los_phase(bs, uavs, trains, p)
     theta = element_phases(bs, phase_uavs, phase_trains, train_of, p, phase_bits)
-    return phased_rates(amp, psi, theta, train_of, p)
+    n_uav = uavs.shape[-2] if inter_uav == "incoherent" else 1
+    return phased_rates(amp, psi, theta, train_of, p, n_uav=n_uav)
 
 
 def slot_averaged_rates(
@@ -126,6 +129,7 @@ def slot_averaged_rates(
     phase_trains_sub: Tensor | None = None,
     model: str = "coherent",
     phase_bits: int | None = None,
+    inter_uav: str = "coherent",
 ) -> Tensor:
     """Slot-averaged train rates ``[..., M]``: the mean over ``S`` sub-steps of the rate of
     trains at ``trains_sub [..., S, M, 3]`` (sample times of :func:`substep_times`) with phases
@@ -135,7 +139,8 @@ def slot_averaged_rates(
     ``bs [..., 3]``, ``uavs [..., U, 3]`` (static within the slot) and ``train_of [..., U*N]``
     (the slot's assignment) are shared by the sub-steps. ``model="additive"``: the mean of the
     instantaneous eq. 9 rates (no phases). A static train (``trains_sub`` equal at every
-    sub-step) gets exactly its instantaneous rate.
+    sub-step) gets exactly its instantaneous rate. ``inter_uav``: how the coherent model
+    combines the UAVs (:func:`stale_phase_rates`).
     """
     if trains_sub.dim() < 3 or trains_sub.shape[-1] != 3:
         raise ValueError(
@@ -156,7 +161,14 @@ def slot_averaged_rates(
     elif model == "coherent":
         ph = None if phase_trains_sub is None else phase_trains_sub.expand(*full, s, m, 3)
         rates = stale_phase_rates(
-            bs_s, uav_s, tr_s, to_s, params, phase_trains=ph, phase_bits=phase_bits
+            bs_s,
+            uav_s,
+            tr_s,
+            to_s,
+            params,
+            phase_trains=ph,
+            phase_bits=phase_bits,
+            inter_uav=inter_uav,
         )
     else:
         raise ValueError(

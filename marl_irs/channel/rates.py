@@ -1,4 +1,5 @@
-"""Train rates ``R_m`` of an assignment (eq. 9; coherent: the co-phased amplitude sum)."""
+"""Train rates ``R_m`` of an assignment (eq. 9; coherent: the co-phased amplitude sum; several
+UAVs: their amplitude sums added in phase or in power, docs/model.md "Combining across UAVs")."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from marl_irs.channel.inputs import resolve_for_trains, resolve_params
 from marl_irs.channel.phases import element_phases, los_phase
 from marl_irs.channel.weights import element_weights
 from marl_irs.config import RATE_MODELS, ChannelParams
+from marl_irs.config.env import INTER_UAV_MODES
 
 
 def served_weight(weights: Tensor, train_of: Tensor) -> Tensor:
@@ -29,6 +31,42 @@ def served_weight(weights: Tensor, train_of: Tensor) -> Tensor:
         weights.shape[:-2] + weights.shape[-1:], dtype=weights.dtype, device=weights.device
     )
     return out.scatter_add(-1, idx, picked)
+
+
+def uav_amplitude_sums(weights: Tensor, train_of: Tensor, n_uav: int) -> Tensor:
+    """``S[u, m] = sum_{n in u} 1[train_of[n] = m] a[n, m]``: each UAV's served amplitude sum
+    ``[..., U, M]`` of weights ``[..., U*N, M]`` (elements numbered UAV by UAV) and an
+    assignment ``train_of [..., U*N]`` (:func:`served_weight` per UAV)."""
+    un, m = weights.shape[-2:]
+    if n_uav < 1 or un % n_uav:
+        raise ValueError(f"n_uav = {n_uav} must be >= 1 and divide the {un} elements")
+    lead = weights.shape[:-2]
+    w = weights.reshape(*lead, n_uav, un // n_uav, m)
+    return served_weight(w, train_of.reshape(*train_of.shape[:-1], n_uav, un // n_uav))
+
+
+def incoherent_amplitude(uav_sums: Tensor) -> Tensor:
+    """``sqrt(sum_u S[u, m]^2)`` ``[..., M]`` of amplitude sums ``S [..., U, M] >= 0``: the
+    amplitude whose square is the power the UAVs deliver together when their signals add in
+    power (no phase synchronisation between them). Scaled by the largest term, so it neither
+    overflows nor underflows where ``S`` does not, and has finite gradients at ``S = 0``; one
+    UAV: ``S`` itself, exactly."""
+    top = uav_sums.amax(-2, keepdim=True)
+    pos = top > 0
+    ratio = uav_sums / torch.where(pos, top, torch.ones_like(top))
+    q = torch.where(pos, (ratio * ratio).sum(-2, keepdim=True), torch.ones_like(top))
+    return (top * torch.sqrt(q)).squeeze(-2)
+
+
+def incoherent_rate(
+    uav_sums: Tensor, params: ChannelParams | None = None, n_train: int | None = None
+) -> Tensor:
+    """``B log2(1 + sum_u S[u, m]^2)`` ``[..., M]`` for per-UAV amplitude sums ``S [..., U, M]``
+    (:func:`uav_amplitude_sums`, or the magnitudes of complex sums with quantised phases): the
+    UAVs' powers add at the train. :func:`coherent_rate` of :func:`incoherent_amplitude`, so the
+    band sharing of ``params.multiuser`` applies as there."""
+    m = uav_sums.shape[-1] if n_train is None else n_train
+    return coherent_rate(incoherent_amplitude(uav_sums), params, m)
 
 
 def coherent_rate(
@@ -74,37 +112,63 @@ def train_rates(
     params: ChannelParams | None = None,
     model: str = "additive",
     phase_bits: int | None = None,
+    inter_uav: str = "coherent",
 ) -> Tensor:
     """Train rates ``R_m`` (bit/s, ``[..., M]``) of an assignment under either rate model.
 
     ``additive``: eq. 9. ``coherent``: each element co-phases its train; with ``phase_bits``
     the phases are quantised and ``R_m = B log2(1 + |sum_n i[n,m] a[n,m] e^{j(psi+theta)}|^2)``.
+    ``inter_uav="incoherent"`` (coherent model): the sum is taken per UAV and the UAVs' powers
+    add, ``R_m = B log2(1 + sum_u |sum_{n in u} ...|^2)`` (:func:`incoherent_rate`).
     """
+    if inter_uav not in INTER_UAV_MODES:
+        raise ValueError(
+            f"inter_uav = {inter_uav!r} is not allowed: choose one of {list(INTER_UAV_MODES)}"
+        )
     p = resolve_for_trains(params, trains)
     weights = element_weights(bs, uavs, trains, p, model)
-    if model == "additive" or phase_bits is None:
+    n_uav = uavs.shape[-2] if inter_uav == "incoherent" and model == "coherent" else 1
+    if model == "additive" or (phase_bits is None and n_uav == 1):
         return rates_from_weights(weights, train_of, p, model)
+    if phase_bits is None:
+        return incoherent_rate(uav_amplitude_sums(weights, train_of, n_uav), p)
     psi = los_phase(bs, uavs, trains, p)  # [..., UN, M]
     theta = element_phases(bs, uavs, trains, train_of, p, phase_bits)  # [..., UN]
-    return phased_rates(weights, psi, theta, train_of, p)
+    return phased_rates(weights, psi, theta, train_of, p, n_uav=n_uav)
 
 
 def phased_rates(
-    weights: Tensor, psi: Tensor, theta: Tensor, train_of: Tensor, params: ChannelParams
+    weights: Tensor,
+    psi: Tensor,
+    theta: Tensor,
+    train_of: Tensor,
+    params: ChannelParams,
+    *,
+    n_uav: int = 1,
 ) -> Tensor:
     """Coherent train rates ``B log2(1 + |sum_n i[n,m] a[n,m] e^{j(psi[n,m] + theta_n)}|^2)``
     (``[..., M]``) of amplitudes ``weights = a [..., N, M]``, LoS phases ``psi [..., N, M]`` and
     element phase shifts ``theta [..., N]`` (all of one batch shape; ``params`` already for the
-    trains' share of the band, as :func:`train_rates` resolves it)."""
+    trains' share of the band, as :func:`train_rates` resolves it). ``n_uav > 1``: the ``N``
+    elements are ``n_uav`` UAVs' (UAV by UAV) whose signals add in power,
+    ``B log2(1 + sum_u |sum_{n in u} ...|^2)`` (:func:`incoherent_rate`)."""
     idx = train_of.long().unsqueeze(-1)
     err = (psi.gather(-1, idx).squeeze(-1) + theta).to(weights.dtype)  # residual phase
     amp = weights.gather(-1, idx).squeeze(-1)
-    m = weights.shape[-1]
-    shape = weights.shape[:-2] + (m,)
+    n, m = weights.shape[-2:]
+    if n_uav < 1 or n % n_uav:
+        raise ValueError(f"n_uav = {n_uav} must be >= 1 and divide the {n} elements")
+    slot = idx.squeeze(-1)  # (UAV, train) of every element, UAV-major
+    if n_uav > 1:
+        slot = slot + torch.arange(n, device=slot.device) // (n // n_uav) * m
+    shape = weights.shape[:-2] + (n_uav * m,)
     re = torch.zeros(shape, dtype=amp.dtype, device=amp.device).scatter_add(
-        -1, idx.squeeze(-1), amp * torch.cos(err)
+        -1, slot, amp * torch.cos(err)
     )
     im = torch.zeros(shape, dtype=amp.dtype, device=amp.device).scatter_add(
-        -1, idx.squeeze(-1), amp * torch.sin(err)
+        -1, slot, amp * torch.sin(err)
     )
-    return coherent_rate(torch.sqrt(re * re + im * im), params)
+    mag = torch.sqrt(re * re + im * im)
+    if n_uav == 1:
+        return coherent_rate(mag, params)
+    return incoherent_rate(mag.unflatten(-1, (n_uav, m)), params)

@@ -15,7 +15,11 @@ Sub-modules:
 * :mod:`~marl_irs.controllers.grid` -- the oracle's :class:`Grid` (:func:`make_grid`),
   :func:`reachable` and the dynamic programme :func:`dp_max_path`.
 * :mod:`~marl_irs.controllers.oracle` -- :func:`plan_oracle` (:class:`OraclePlan`),
-  :class:`OracleController` (the upper bound) and :class:`FixedAltitudeController`.
+  :class:`OracleController` (the grid optimum, no bound off the grid) and
+  :class:`FixedAltitudeController`.
+* :mod:`~marl_irs.controllers.reference` -- :func:`plan_reference` (:class:`ReferencePlan`),
+  :class:`ReferenceController` (a strong reference for ``U`` UAVs, not a bound),
+  :func:`plan_strong_dp`, :func:`refine_path`, :func:`replay_value`, :func:`feasible_path`.
 * :mod:`~marl_irs.controllers.rollout` -- :func:`rollout` (:class:`RolloutResult`).
 """
 
@@ -33,6 +37,15 @@ from marl_irs.controllers.oracle import (
     OraclePlan,
     plan_oracle,
 )
+from marl_irs.controllers.reference import (
+    ReferenceController,
+    ReferencePlan,
+    feasible_path,
+    plan_reference,
+    plan_strong_dp,
+    refine_path,
+    replay_value,
+)
 from marl_irs.controllers.rollout import RolloutResult, rollout
 
 __all__ = [
@@ -44,12 +57,19 @@ __all__ = [
     "OracleController",
     "OraclePlan",
     "RandomController",
+    "ReferenceController",
+    "ReferencePlan",
     "RolloutResult",
     "StaticController",
     "dp_max_path",
+    "feasible_path",
     "make_grid",
     "plan_oracle",
+    "plan_reference",
+    "plan_strong_dp",
     "reachable",
+    "refine_path",
+    "replay_value",
     "rollout",
     "sim_of",
     "su_positions",

@@ -17,6 +17,7 @@ from torch import Tensor
 
 from marl_irs.controllers.base import Controller
 from marl_irs.geometry import move_uavs, pairwise_distance
+from marl_irs.scenario import su_start_m
 from marl_irs.sim import Simulator, slot_rates
 
 __all__ = ["GreedyController", "RandomController", "StaticController", "su_positions"]
@@ -28,27 +29,8 @@ __all__ = ["GreedyController", "RandomController", "StaticController", "su_posit
 def su_positions(sim: Simulator, altitude_m: float = 100.0) -> Tensor:
     """The SU positions ``[B, U, 3]``: midway between each env's BS and the nearest point of its
     first track, at ``altitude_m`` (clamped to the band), UAVs spread along x by
-    ``max(2 min_separation, 20 m)`` (as :func:`marl_irs.scenario.default_uav_start`)."""
-    cfg = sim.cfg
-    verts_m = sim.trains.vertices[:, 0]  # [B, P, 3]
-    a_m, b_m = verts_m[:, :-1], verts_m[:, 1:]
-    seg_m = b_m - a_m
-    bs_m = sim.bs.unsqueeze(1)
-    t = (((bs_m - a_m) * seg_m).sum(-1) / (seg_m * seg_m).sum(-1).clamp_min(1e-12)).clamp(0.0, 1.0)
-    foot_m = a_m + t.unsqueeze(-1) * seg_m
-    dist_m = torch.linalg.vector_norm((foot_m - bs_m)[..., :2], dim=-1)
-    nearest = dist_m.argmin(-1)[:, None, None].expand(-1, 1, 3)
-    near_m = foot_m.gather(1, nearest).squeeze(1)  # [B, 3]
-    mid_m = 0.5 * (sim.bs[:, :2] + near_m[:, :2])
-    z_m = min(max(altitude_m, cfg.uav.l_min_m), cfg.uav.l_max_m)
-    gap_m = max(2.0 * cfg.uav.min_separation_m, 20.0)
-    index = torch.arange(cfg.n_uav, dtype=sim.dtype, device=sim.device)
-    dx_m = (index - (cfg.n_uav - 1) / 2.0) * gap_m
-    out = torch.empty(sim.batch_size, cfg.n_uav, 3, dtype=sim.dtype, device=sim.device)
-    out[..., 0] = mid_m[:, None, 0] + dx_m
-    out[..., 1] = mid_m[:, None, 1]
-    out[..., 2] = z_m
-    return out
+    ``max(2 min_separation, 20 m)`` (:func:`marl_irs.scenario.su_start_m`)."""
+    return su_start_m(sim.cfg, sim.bs, sim.trains.vertices[:, 0], altitude_m)
 
 
 class StaticController(Controller):

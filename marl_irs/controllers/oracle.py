@@ -1,9 +1,10 @@
-"""The oracle upper bound and the fixed-altitude baselines: DP over the grid of
+"""The grid DP oracle and the fixed-altitude baselines: DP over the grid of
 :mod:`marl_irs.controllers.grid` with the known train schedule.
 
-* :class:`OracleController` -- the upper bound: dynamic programming over a 3-D grid of
-  positions with the known train schedule (:func:`plan_oracle`); for several UAVs,
-  coordinate ascent (one UAV's DP at a time, the others' trajectories fixed).
+* :class:`OracleController` -- the grid optimum (no bound over continuous paths: greedy and
+  the refined paths of :mod:`marl_irs.controllers.reference` beat it): dynamic programming
+  over a 3-D grid of positions with the known train schedule (:func:`plan_oracle`); for
+  several UAVs, coordinate ascent (one UAV's DP at a time, the others' trajectories fixed).
 * :class:`FixedAltitudeController` -- the paper's fixed-altitude baselines (fig. 10): climb
   or descend to the altitude at full speed, then the horizontal path that maximises
   ``sum_k R̄(k)`` over a grid at that altitude (the oracle's DP in 2-D).
@@ -28,7 +29,13 @@ from marl_irs.controllers.grid import Grid, dp_max_path, make_grid, reachable
 from marl_irs.geometry import pairwise_distance
 from marl_irs.sim import Simulator, slot_rates
 
-__all__ = ["FixedAltitudeController", "OracleController", "OraclePlan", "plan_oracle"]
+__all__ = [
+    "FixedAltitudeController",
+    "OracleController",
+    "OraclePlan",
+    "future_trains",
+    "plan_oracle",
+]
 
 
 @dataclass
@@ -54,7 +61,7 @@ class OraclePlan:
     history: list = field(default_factory=list)
 
 
-def _future_trains(sim: Simulator, b: int, k_n: int) -> Tensor:
+def future_trains(sim: Simulator, b: int, k_n: int) -> Tensor:
     """Train positions ``[K, M, 3]`` of env ``b`` at the next ``K`` slots, advanced exactly as
     :meth:`Simulator.step` does (one ``advanced(dt)`` per slot)."""
     tr = sim.trains
@@ -131,6 +138,7 @@ def plan_oracle(
     rounds: int = 3,
     altitude_m: float | None = None,
     chunk: int = 4096,
+    init_m: Tensor | None = None,
 ) -> OraclePlan:
     """Plan environment ``env_index`` of ``sim`` from its current slot to the horizon.
 
@@ -142,6 +150,10 @@ def plan_oracle(
         rounds: coordinate-ascent rounds for several UAVs (stops early without improvement).
         altitude_m: fixed-altitude variant: each UAV first climbs/descends to ``altitude_m`` at
             full speed (straight), then moves on the grid at that altitude only.
+        init_m: the initial joint trajectory ``[K+1, U, 3]`` of the ascent (row 0: the current
+            positions; each step within ``v_max dt`` and the band) instead of hovering at the
+            start; a UAV's DP path replaces its row only if it raises the objective. Not
+            with ``altitude_m``.
     """
     cfg = sim.cfg
     b = int(env_index)
@@ -153,7 +165,7 @@ def plan_oracle(
     if k_n <= 0:
         no_slots = torch.zeros(0, dtype=torch.float64)
         return OraclePlan(start_m.unsqueeze(0), no_slots, 0.0, t0, int(sim.episode[b]))
-    trains_m = _future_trains(sim, b, k_n)
+    trains_m = future_trains(sim, b, k_n)
     bs_m = sim.bs[b].expand(k_n, 3)
     penalty_bps = float(sim.scale_bps[b]) * cfg.uav.separation_penalty
     sep_mode = cfg.uav.separation if u_n > 1 else "none"
@@ -164,12 +176,18 @@ def plan_oracle(
         *(_transit_and_grid(cfg, start_m[u], altitude_m, grid_kw, k_n) for u in range(u_n))
     )
 
-    # initial joint trajectory: transit, then hover where the transit ends
+    # initial joint trajectory: transit, then hover where the transit ends (or init_m)
     traj_m = torch.empty(k_n + 1, u_n, 3, dtype=torch.float64)
     traj_m[0] = start_m
     for u in range(u_n):
         pts_m = transits[u] + [grids[u].points[grids[u].start]] * (k_n - len(transits[u]))
         traj_m[1:, u] = torch.stack(pts_m[:k_n])
+    if init_m is not None:
+        if altitude_m is not None:
+            raise ValueError("init_m cannot be combined with altitude_m")
+        if tuple(init_m.shape) != (k_n + 1, u_n, 3):
+            raise ValueError(f"init_m has shape {list(init_m.shape)}, must be {[k_n + 1, u_n, 3]}")
+        traj_m[1:] = init_m[1:].double().cpu()
 
     def evaluate(tr_m: Tensor) -> tuple[float, Tensor]:
         rates_bps, _ = slot_rates(
@@ -241,6 +259,8 @@ class OracleController(Controller):
         return plan
 
     def act(self, sim: Simulator) -> Tensor:
+        if getattr(self, "_sim", None) is not sim:  # another simulator: its own plans
+            self.plans, self._sim = {}, sim
         step_m = sim.cfg.uav.v_max_mps * sim.cfg.dt_s
         out = torch.zeros(sim.batch_size, sim.n_uav, 3, dtype=sim.dtype, device=sim.device)
         for b in range(sim.batch_size):

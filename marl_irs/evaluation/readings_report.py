@@ -12,6 +12,12 @@ from marl_irs.evaluation.stats import CI
 
 __all__ = ["render_readings"]
 
+#: item 3 of issue 15 (a training mode, not a stage here): where its results are
+HILLCLIMB_LINK = (
+    "**Algorithm 1 as a hill-climb per slot** (item 3: trains frozen per episode, a training "
+    "mode): [results_hillclimb.md](results_hillclimb.md), `python eval/hillclimb.py`."
+)
+
 
 def _ci(d: Mapping, div: float) -> str:
     c = CI.from_dict(d)
@@ -131,6 +137,8 @@ def render_readings(data: Mapping, figs: Mapping[str, str]) -> str:
         "three fixed IRSs (the table-1 array each) hovering at the sites, scored with the "
         "`fast` solver (exact CP-SAT takes ~2 s per slot at 3 UAVs; `fast` was checked against "
         "it on the first 6 slots of scenario 0: within 0.14 %), beside the one-UAV SU point.",
+        "",
+        HILLCLIMB_LINK,
         "",
         "## Methods tables under the readings",
         "",

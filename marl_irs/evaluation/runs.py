@@ -15,8 +15,33 @@ log = logging.getLogger(__name__)
 
 
 def is_finished(run_dir: Path) -> bool:
-    """Whether ``run_dir`` holds a finished run (``summary.json`` and ``policy.pt``)."""
-    return (run_dir / "summary.json").is_file() and (run_dir / "policy.pt").is_file()
+    """Whether ``run_dir`` holds a finished run: ``policy.pt`` and a ``summary.json`` that says
+    ``finished`` (a run cut off by a signal or ``stop_after_batches`` writes both, unfinished)."""
+    if not ((run_dir / "summary.json").is_file() and (run_dir / "policy.pt").is_file()):
+        return False
+    try:
+        return bool(read_summary(run_dir).get("finished"))
+    except (OSError, ValueError):
+        return False
+
+
+def is_interrupted(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds an unfinished run with a checkpoint to continue from."""
+    run_dir = Path(run_dir)
+    return (
+        not is_finished(run_dir)
+        and (run_dir / "config.json").is_file()
+        and any((run_dir / "checkpoints").glob("*"))
+    )
+
+
+def resume_overrides(run_dir: Path) -> list[str]:
+    """The overrides that continue ``run_dir`` exactly from its newest checkpoint, if it was
+    cut off (:func:`is_interrupted`), else none."""
+    if not is_interrupted(run_dir):
+        return []
+    log.info("continuing the interrupted training %s from its newest checkpoint", run_dir)
+    return [f"resume={run_dir}", "overwrite=false"]
 
 
 def train_policies(
@@ -26,8 +51,9 @@ def train_policies(
     threads: int,
     jobs: int = 1,
 ) -> list[Path]:
-    """Train (``logger=csv``) every seed whose run directory has no finished run yet, ``jobs``
-    at a time; returns the run directories. Each run's log lines go to ``<run dir>.log``."""
+    """Train (``logger=csv``) every seed whose run directory has no finished run yet (one cut
+    off continues from its newest checkpoint), ``jobs`` at a time; returns the run directories.
+    Each run's log lines go to ``<run dir>.log``."""
     todo = []
     for d, k in zip(run_dirs, seeds):
         d = Path(d)
@@ -35,7 +61,7 @@ def train_policies(
             log.info("reusing the finished training run %s", d)
             continue
         base = [f"seed={k}", "logger=csv", "logger.progress=false", f"threads={threads}"]
-        todo.append((d, [*base, *overrides]))
+        todo.append((d, [*base, *overrides, *resume_overrides(d)]))
     if todo:
         from marl_irs.training.launch import train_runs
 

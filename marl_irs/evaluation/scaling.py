@@ -45,7 +45,7 @@ import torch
 
 from marl_irs.config import EnvConfig, check_number
 from marl_irs.evaluation.logs import read_scalar, read_summary
-from marl_irs.evaluation.runs import is_finished
+from marl_irs.evaluation.runs import is_finished, resume_overrides
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +83,9 @@ def point_config(n_uav: int, n_train: int, side: int, base: EnvConfig | None = N
 
 
 def _train(point: Mapping, opts: Mapping, run_dir: Path, threads: int) -> dict:
-    """The point's training run (reused when finished); returns its summary."""
+    """The point's training run: reused when finished, continued exactly from its newest
+    checkpoint when an earlier attempt was cut off (``resume=``), else trained; returns its
+    summary."""
     if is_finished(run_dir):
         return read_summary(run_dir)
     from marl_irs.training.launch import train_runs
@@ -103,7 +105,7 @@ def _train(point: Mapping, opts: Mapping, run_dir: Path, threads: int) -> dict:
         "eval.figure=false",
         "eval.random_scenarios=0",
         f"eval.every_batches={int(t.get('eval_every_batches', 2))}",
-        "checkpoint.every_batches=0",
+        f"checkpoint.every_batches={int(t.get('checkpoint_every_batches', 0))}",
         "logger=csv",
         "logger.progress=false",
         f"threads={threads}",
@@ -117,6 +119,7 @@ def _train(point: Mapping, opts: Mapping, run_dir: Path, threads: int) -> dict:
         ],
         *list(t.get("overrides") or []),
     ]
+    ov += resume_overrides(run_dir)
     return train_runs([(run_dir, ov)], jobs=1, threads=threads)[0]
 
 
@@ -140,10 +143,16 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
     )
     from marl_irs.evaluation.timing import assignment_times, env_steps_per_s
     from marl_irs.training import load_policy
-    from marl_irs.training.evaluation import PolicyController
+    from marl_irs.training.evaluation import PolicyController, reference_controller
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    done = out / "point.json"
+    if done.is_file():  # a finished point of an earlier (cut-off) sweep: kept as it is
+        kept = json.loads(done.read_text())
+        if all(kept.get(k) == int(point[k]) for k in ("n_uav", "n_train", "side")):
+            log.info("point %s: kept from %s", dict(point), done)
+            return kept
     threads = int(opts.get("threads", 1) or 0)
     if threads:
         torch.set_num_threads(threads)
@@ -191,6 +200,8 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
     }
     if cfg.n_uav <= int(ev.get("oracle_max_uav", 1)):
         ctrl["oracle"] = OracleController(method="fast")
+    if cfg.n_uav <= int(ev.get("reference_max_uav", 4)):
+        ctrl["reference"] = reference_controller()
     scores: dict[str, float] = {}
     per_slot: dict[str, list[float]] = {}
     uncertified: dict[str, int] = {}
@@ -212,7 +223,8 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
     res["uncertified_slots"] = uncertified
     res["controller_eval_s"] = ctrl_s
     best_name = max(
-        (k for k in scores if k not in ("learned", "oracle", "random")), key=lambda k: scores[k]
+        (k for k in scores if k not in ("learned", "oracle", "random", "reference")),
+        key=lambda k: scores[k],
     )
     best = scores[best_name]
     res["best_controller"] = best_name
@@ -220,8 +232,14 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
     res["learned_over_oracle"] = (
         scores["learned"] / scores["oracle"] if scores.get("oracle", 0) > 0 else None
     )
+    ref = scores.get("reference", 0.0)
+    res["learned_over_reference"] = scores["learned"] / ref if ref > 0 else None
+    # the target: a fraction of the reference where there is one, else of the best controller
+    target_of = "reference" if ref > 0 else best_name
     frac = float(ev.get("target_fraction", 0.9))
     res["target_fraction"] = frac
+    res["target_of"] = target_of
+    best = scores[target_of]
     try:
         steps, vals = read_scalar(run_dir, "eval/paper/policy/sum_min_rate_bps")
         res["curve"] = [steps.tolist(), vals.tolist()]

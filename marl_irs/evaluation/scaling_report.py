@@ -61,19 +61,22 @@ def _sweep_command(sweep_dir: Path) -> str | None:
 def table(rows: list[dict]) -> str:
 
     head = (
-        "| UAVs | trains | elements/UAV | learned Σ R̄ | static | greedy | oracle | learned / best "
+        "| UAVs | trains | elements/UAV | learned Σ R̄ | static | greedy | oracle | reference "
+        "| learned / reference | learned / best "
         "| env-steps/s | assign fast [ms] | assign exact [ms] (certified) | train frames "
         "| train wall [s] | time to target [s] |"
     )
-    lines = [head, "|" + " --- |" * 14]
+    lines = [head, "|" + " --- |" * 16]
     for r in rows:
         o = r["objective_bps"]
         oracle = fmt_rate(o["oracle"]) if "oracle" in o else "–"
+        ref = fmt_rate(o["reference"]) if "reference" in o else "–"
         certified = 100 * r["exact_certified_fraction"]
         lines.append(
             f"| {r['n_uav']} | {r['n_train']} | {r['n_elements_per_uav']} | "
             f"{fmt_rate(o['learned'])} | {fmt_rate(o['static'])} | {fmt_rate(o['greedy'])} | "
-            f"{oracle} | {_fmt(r['learned_over_best'])} ({r['best_controller']}) | "
+            f"{oracle} | {ref} | {_fmt(r.get('learned_over_reference'))} | "
+            f"{_fmt(r['learned_over_best'])} ({r['best_controller']}) | "
             f"{r['env_steps_per_s']:.0f} | {r['assign_ms']['fast']:.2f} | "
             f"{r['assign_ms']['exact']:.2f} ({certified:.0f} %) | {r['train_frames']} | "
             f"{r['train_wall_s']:.0f} | {_fmt(r['time_to_target_s'])} |"
@@ -118,11 +121,14 @@ def aggregate(
             "",
             "Σ R̄ = Σ_k R̄(k) on the paper layout (one episode, `fast` assignment for every "
             "method); learned / best = learned over the best of static and greedy; oracle only "
-            "where computed (DP, 1 UAV). env-steps/s: Simulator, batch 64, random actions, fast "
+            "where computed (DP, 1 UAV); reference = the reference planner (1 UAV: the "
+            "strengthened DP; several UAVs: a strong reference, not a bound; docs/model.md). "
+            "env-steps/s: Simulator, batch 64, random actions, fast "
             "assignment. Assignment time: median per slot of the paper scenario's instances (all "
             "elements of all UAVs jointly); exact = marl_irs.assignment.solve with the env's "
             "rel_gap (certified share in brackets). Time to target: first training evaluation "
-            f"at ≥ {frac:.0%} of the best controller, as wall time at the run's average rate; "
+            f"at ≥ {frac:.0%} of the reference (of the best controller where there is no "
+            "reference), as wall time at the run's average rate; "
             "– = not reached in the budget.",
         ]
     )
@@ -144,6 +150,7 @@ def aggregate(
             "static_bps",
             "greedy_bps",
             "learned_over_best",
+            "learned_over_reference",
             "env_steps_per_s",
             "assign_fast_ms",
             "assign_exact_ms",
@@ -159,6 +166,7 @@ def aggregate(
                 r["objective_bps"]["static"],
                 r["objective_bps"]["greedy"],
                 r["learned_over_best"],
+                r.get("learned_over_reference"),
                 r["env_steps_per_s"],
                 r["assign_ms"]["fast"],
                 r["assign_ms"]["exact"],

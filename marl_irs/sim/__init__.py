@@ -9,9 +9,11 @@ from marl_irs.sim.slot import (
     assign,
     channel_weights,
     elements_per_train,
+    layout_scale,
     reward_scale,
     slot_rates,
     slot_rates_and_counts,
+    static_mean_rate,
 )
 
 __all__ = [
@@ -24,7 +26,9 @@ __all__ = [
     "count_violations",
     "elements_per_train",
     "hard_separation",
+    "layout_scale",
     "reward_scale",
     "slot_rates",
     "slot_rates_and_counts",
+    "static_mean_rate",
 ]

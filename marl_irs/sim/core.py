@@ -44,7 +44,7 @@ from marl_irs.geometry import (
     move_uavs,
     point_on_segments,
 )
-from marl_irs.sim.episodes import EpisodeStarts, check_seed
+from marl_irs.sim.episodes import EpisodeStarts, check_seed, episode_steps
 from marl_irs.sim.rules import (
     StepArrays,
     StepOutput,
@@ -52,6 +52,8 @@ from marl_irs.sim.rules import (
     hard_separation,
     observation,
     observation_frame,
+    observation_layout,
+    observation_size,
     reward_and_flags,
     shared_parts,
 )
@@ -131,7 +133,7 @@ class Simulator(EpisodeStarts):
         self.n_uav = cfg.n_uav
         self.n_train = cfg.n_train
         self.n_elements = cfg.n_elements
-        self.horizon = cfg.horizon
+        self.horizon = episode_steps(cfg)  # hillclimb_steps in hill-climb mode
         self.record_paths = record_paths
         self.generator = torch.Generator()
         if seed is None:
@@ -164,7 +166,7 @@ class Simulator(EpisodeStarts):
             self._xp = namespace(torch.empty(0))
             self._frame_xp = self._frame
         u = self.n_uav
-        self.obs_dim = 3 + 3 + 4 * self.n_train + 3 * (u - 1) + 2
+        self.obs_dim = observation_size(cfg)
         self.state_dim = 3 * u + 3 + 4 * self.n_train + 2
         self._paper = (
             paper_template(cfg, dtype, str(self.device)) if cfg.layout == "paper" else None
@@ -276,7 +278,7 @@ class Simulator(EpisodeStarts):
             action = a.astype(self.single.dt, copy=False).reshape(b, u, 3)
         bs, uav, trains, seg, prev, scale, t, done = self._state()
         # 1. trains
-        trains = trains.advanced(cfg.dt_s)
+        trains = trains.advanced(self._train_dt_s)  # 0 in hill-climb mode: frozen
         tpos, tan = point_on_segments(seg, trains.s_m)
         tvel = tan * trains.v_mps[..., None]
         # 2. UAVs (C6, C7) and separation
@@ -308,7 +310,7 @@ class Simulator(EpisodeStarts):
         t = t + 1
         truncated = (t >= self.horizon) & ~terminated
         done = done | terminated | truncated
-        obs = observation(xp, self._frame_xp, new, bs, tpos, tvel, t, min_rate, scale)
+        obs = observation(xp, self._frame_xp, new, bs, tpos, tvel, self._obs_t(t), min_rate, scale)
         # the new state (numpy results become tensors sharing their memory, no copy)
         tr = self.trains
         s_m = _as_tensor(trains.s_m)
@@ -342,7 +344,7 @@ class Simulator(EpisodeStarts):
     def observation(self) -> Tensor:
         """``[B, U, obs_dim]``: see the module docstring and :meth:`obs_layout`."""
         bs, uav, _, _, min_rate, scale, t, _ = self._state()
-        tpos, tvel = self._tpos, self._tvel
+        tpos, tvel, t = self._tpos, self._tvel, self._obs_t(t)
         if self.single is not None:
             tpos, tvel = tpos.numpy(), tvel.numpy()
         obs = observation(self._xp, self._frame_xp, uav, bs, tpos, tvel, t, min_rate, scale)
@@ -359,29 +361,16 @@ class Simulator(EpisodeStarts):
             self.bs,
             self._tpos,
             self._tvel,
-            self.t,
+            self._obs_t(self.t),
             self.min_rate_bps,
             self.scale_bps,
         )
         return torch.cat([own.reshape(self.batch_size, -1), shared, tail], -1)
 
     def obs_layout(self) -> dict[str, slice]:
-        """Slices of the per-agent observation vector."""
-        m, u = self.n_train, self.n_uav
-        names = [
-            ("own_position", 3),
-            ("bs", 3),
-            ("train_xy", 2 * m),
-            ("train_vxy", 2 * m),
-            ("other_uavs", 3 * (u - 1)),
-            ("time", 1),
-            ("min_rate", 1),
-        ]
-        out, i = {}, 0
-        for name, k in names:
-            out[name] = slice(i, i + k)
-            i += k
-        return out
+        """Slices of the per-agent observation vector (``cfg.observation``'s layout,
+        :func:`marl_irs.sim.rules.observation_layout`)."""
+        return observation_layout(self.cfg)
 
     def elements_per_train(self) -> Tensor:
         """``[B, U, M]`` long: how many of each UAV's elements serve each train now."""

@@ -15,8 +15,17 @@ from torch import Tensor
 from marl_irs.config import check_number
 from marl_irs.geometry import TrackSegments, TrainState, point_on_segments, track_segments
 from marl_irs.scenario import Scenario, make_scenarios, scenario_to
+from marl_irs.sim.hillclimb import (
+    episode_steps,
+    frozen_scenario,
+    is_hillclimb,
+    observed_slot,
+    reset_slots,
+    train_step_s,
+)
+from marl_irs.sim.slot import layout_scale
 
-__all__ = ["EpisodeStarts", "check_seed"]
+__all__ = ["EpisodeStarts", "check_seed", "episode_steps"]
 
 #: the seeds ``torch.Generator.manual_seed`` takes without wrapping negative ones around
 SEED_MAX = 2**64 - 1
@@ -48,7 +57,11 @@ class EpisodeStarts:
         return make_scenarios(self.cfg, n, self.generator, self.dtype, self.device)
 
     def reset(
-        self, mask: Tensor | None = None, seed: int | None = None, scenario: Scenario | None = None
+        self,
+        mask: Tensor | None = None,
+        seed: int | None = None,
+        scenario: Scenario | None = None,
+        slot: Any = None,
     ) -> Tensor:
         """Start new episodes in the environments of ``mask`` (``[B]`` bool; ``None`` = all).
 
@@ -56,13 +69,20 @@ class EpisodeStarts:
             mask: environments to reset; the others keep their state.
             seed: reseed the generator first (reproducible random layouts).
             scenario: initial conditions to use instead of sampling (batch = number reset).
+            slot: ``episode_mode="hillclimb"`` only: the slot ``k`` (in ``[1, horizon]``) the
+                trains are frozen at, one integer or one per environment reset; ``None`` =
+                drawn uniformly from the generator (:mod:`marl_irs.sim.hillclimb`).
 
         Returns:
             the observation ``[B, U, obs_dim]`` of all environments.
         """
         seed = check_seed(seed)
+        hill = is_hillclimb(self.cfg)
+        if slot is not None and not hill:
+            raise ValueError("reset(slot=...) needs env.episode_mode = 'hillclimb'")
         if seed is not None:
             self.generator.manual_seed(seed)
+        self._train_dt_s = train_step_s(self.cfg)  # what the step advances the trains by
         full = mask is None or bool(torch.as_tensor(mask).all())
         if full:
             idx = None
@@ -79,10 +99,12 @@ class EpisodeStarts:
             and scenario is None
             and self._paper is not None
             and self.cfg.assignment != "random"
+            and not hill  # hill-climb: a new slot per episode
         )
         if cached and self._paper_start is not None:
             sc, seg, pos0, tan0, rates0, train_of0 = self._paper_start
             counts0 = None  # the numpy executor: counted from train_of
+            scale = None
         else:
             sc = scenario if scenario is not None else self.sample_scenarios(n)
             if sc.batch_size != n:
@@ -90,6 +112,10 @@ class EpisodeStarts:
                     f"scenario has batch {sc.batch_size}, {n} environments are being reset"
                 )
             sc = scenario_to(sc, self.dtype, self.device)
+            scale = self._layout_scales(sc)  # before freezing: over the whole schedule
+            if hill:  # the trains where the schedule has them at slot k (frozen there)
+                k = reset_slots(self.cfg, n, self.generator, slot).to(self.device)
+                sc = frozen_scenario(sc, k, self.cfg.dt_s)
             seg = track_segments(*sc.trains.gathered_tracks())
             pos0, tan0 = point_on_segments(seg, sc.trains.s_m)
             rates0, train_of0, counts0 = self._slot_rates(sc.bs_m, sc.uav_start_m, pos0)
@@ -97,10 +123,38 @@ class EpisodeStarts:
                 self._paper_start = (sc, seg, pos0, tan0, rates0, train_of0)
         if full:
             self._reset_all(sc, seg, pos0, tan0, rates0, train_of0, counts0)
+            if scale is not None:
+                self.scale_bps = scale
+            self._slot = k if hill else None  # the frozen slot of each environment
         else:
             self._reset_some(idx, sc, seg, pos0, tan0, rates0, train_of0, counts0)
+            if scale is not None:
+                self.scale_bps[idx] = scale
+            if hill:
+                self._slot[idx] = k
         self._views = None  # the step's numpy views of the state (one environment)
         return self.observation()
+
+    def _layout_scales(self, sc: Scenario) -> Tensor | None:
+        """``[n]`` reward scales of the layouts being reset with ``reward_scale_of = "layout"``
+        (:func:`marl_irs.sim.layout_scale`; the paper layout's equals the constant one), else
+        ``None`` (the constant ``reward_scale_bps`` of every episode)."""
+        cfg = self.cfg
+        if cfg.reward_scale_of != "layout" or cfg.reward_scale_bps is not None:
+            return None
+        if cfg.layout == "paper":
+            return None
+        return layout_scale(cfg, sc).to(self.dtype)
+
+    @property
+    def frozen_slot(self) -> Tensor | None:
+        """``[B]`` long: the slot each environment's trains are frozen at
+        (``episode_mode="hillclimb"``), else ``None``."""
+        return self._slot
+
+    def _obs_t(self, t: Any) -> Any:
+        """The slot count the observation shows (:func:`marl_irs.sim.hillclimb.observed_slot`)."""
+        return observed_slot(t, self._slot)
 
     def _reset_all(self, sc, seg, pos0, tan0, rates0, train_of0, counts0) -> None:
         b, kw = self.batch_size, {"device": self.device}

@@ -28,6 +28,19 @@ Observation of agent ``u`` (``[B, U, obs_dim]``, float, O(1); :meth:`Simulator.o
 positions ``(p - area_centre) / L`` with ``L`` the larger half-extent of ``area_m`` (x, y),
 altitudes mapped to ``[-1, 1]`` over the band, velocities divided by ``max(train speed, 1)``.
 The global state for centralised critics is all UAVs (3U) followed by the shared part.
+
+``cfg.observation = "relative"``: agent ``u`` in its own frame, laid out as fixed-size tokens
+(:data:`RELATIVE_TOKENS`) so that a set-structured network can split it for any ``M`` and
+``U`` (:mod:`marl_irs.training.set_modules`)::
+
+    own position (3) | BS - own (3) | |BS - own| (1) |                     self  (7)
+    per train: train - own (3), vx, vy (2), |train - own| (1)             M x 6
+    per other UAV, index order: other - own (3), |other - own| (1)        (U-1) x 4
+    1 - t / horizon (1) | log(1 + R̄(k) / scale) (1)                       tail  (2)
+
+differences scaled per axis as the absolute positions are (x, y by ``1/L``, z by
+``2/(l_max - l_min)``), distances (metres, 3-D) by ``1/L``, velocities as above. The global
+state is the same in both layouts.
 """
 
 from __future__ import annotations
@@ -43,6 +56,7 @@ from marl_irs.config import EnvConfig
 from marl_irs.geometry import pairwise_distance
 
 __all__ = [
+    "RELATIVE_TOKENS",
     "ObservationFrame",
     "StepArrays",
     "StepOutput",
@@ -50,6 +64,9 @@ __all__ = [
     "hard_separation",
     "observation",
     "observation_frame",
+    "observation_layout",
+    "observation_size",
+    "relative_observation",
     "reward_and_flags",
 ]
 
@@ -108,9 +125,19 @@ class StepArrays(NamedTuple):
 
 
 def count_violations(uavs: Tensor, dmin: float) -> Tensor:
-    """Pairs of UAVs closer than ``dmin``: ``[..., U, 3] -> [...]`` long."""
-    d = pairwise_distance(uavs)
-    return (d < dmin).sum((-1, -2)) // 2
+    """Pairs of UAVs closer than ``dmin``: ``[..., U, 3] -> [...]`` long. On the CPU by numpy on
+    a view of the tensor (the distances of :func:`pairwise_distance`, op for op): one
+    environment's step would spend ~0.1 ms in torch's dispatch on these few numbers."""
+    if uavs.device.type != "cpu" or uavs.requires_grad:
+        d = pairwise_distance(uavs)
+        return (d < dmin).sum((-1, -2)) // 2
+    u = uavs.numpy()
+    diff = u[..., :, None, :] - u[..., None, :, :]
+    sq = diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1] + diff[..., 2] * diff[..., 2]
+    close = np.sqrt(np.maximum(sq, 1e-12)) < dmin
+    n = u.shape[-2]
+    close[..., np.arange(n), np.arange(n)] = False  # a UAV and itself
+    return torch.from_numpy(np.add.reduce(close, axis=(-1, -2), dtype=np.int64) // 2)
 
 
 def hard_separation(old: Tensor, new: Tensor, dmin: float) -> Tensor:
@@ -175,7 +202,7 @@ class ObservationFrame:
     """The normalisation of the observation (module docstring),
     in one namespace: ``centre [3]`` and ``inv [3]`` (area centre and inverse half-extents,
     altitude over the band), ``inv_v`` (1 / train speed), ``others [U, U-1]`` (the other UAVs'
-    indices of each agent), ``horizon`` and the float dtype."""
+    indices of each agent), ``horizon``, the float dtype and ``mode`` (``cfg.observation``)."""
 
     centre: Any
     inv: Any
@@ -183,6 +210,7 @@ class ObservationFrame:
     others: Any
     horizon: int
     dtype: Any
+    mode: str = "absolute"
 
 
 def observation_frame(cfg: EnvConfig, dtype: torch.dtype, device: torch.device) -> ObservationFrame:
@@ -200,6 +228,7 @@ def observation_frame(cfg: EnvConfig, dtype: torch.dtype, device: torch.device) 
         others=torch.tensor(others, dtype=torch.long, device=device),
         horizon=cfg.horizon,
         dtype=dtype,
+        mode=cfg.observation,
     )
 
 
@@ -239,7 +268,10 @@ def observation(
     scale_bps: Any,
 ) -> Any:
     """``[B, U, obs_dim]``: own position, the shared part, the other UAVs in index order,
-    the tail (:meth:`marl_irs.sim.Simulator.obs_layout`)."""
+    the tail (:meth:`marl_irs.sim.Simulator.obs_layout`); ``f.mode == "relative"``: the
+    tokens of :func:`relative_observation`."""
+    if f.mode == "relative":
+        return relative_observation(xp, f, uav, bs, tpos, tvel, t, min_rate_bps, scale_bps)
     own, shared, tail = shared_parts(xp, f, uav, bs, tpos, tvel, t, min_rate_bps, scale_bps)
     b, u = uav.shape[0], uav.shape[1]
     if u == 1:  # nothing to broadcast
@@ -247,3 +279,91 @@ def observation(
     others = own[:, f.others].reshape(b, u, 3 * (u - 1))
     shared, tail = (xp.broadcast_to(x[:, None, :], (b, u, x.shape[-1])) for x in (shared, tail))
     return xp.concat([own, shared, others, tail], axis=-1)
+
+
+class RelativeTokens(NamedTuple):
+    """Sizes of the parts of the relative observation (module docstring): the agent's own
+    features, one train token, one other-UAV token, the tail."""
+
+    self_dim: int = 7
+    train_dim: int = 6
+    other_dim: int = 4
+    tail_dim: int = 2
+
+
+#: the token sizes of ``observation = "relative"``
+RELATIVE_TOKENS = RelativeTokens()
+
+
+def observation_layout(cfg: EnvConfig) -> dict[str, slice]:
+    """Slices of the per-agent observation vector of ``cfg.observation`` (module docstring);
+    the last slice ends at ``obs_dim``. Relative: ``trains`` and ``other_uavs`` hold ``M`` and
+    ``U - 1`` tokens of :data:`RELATIVE_TOKENS` sizes, in index order."""
+    m, u = cfg.n_train, cfg.n_uav
+    if cfg.observation == "relative":
+        k = RELATIVE_TOKENS
+        names = [
+            ("own_position", 3),
+            ("bs_relative", 3),
+            ("bs_distance", 1),
+            ("trains", k.train_dim * m),
+            ("other_uavs", k.other_dim * (u - 1)),
+            ("time_to_go", 1),
+            ("min_rate", 1),
+        ]
+    else:
+        names = [
+            ("own_position", 3),
+            ("bs", 3),
+            ("train_xy", 2 * m),
+            ("train_vxy", 2 * m),
+            ("other_uavs", 3 * (u - 1)),
+            ("time", 1),
+            ("min_rate", 1),
+        ]
+    out, i = {}, 0
+    for name, n in names:
+        out[name] = slice(i, i + n)
+        i += n
+    return out
+
+
+def observation_size(cfg: EnvConfig) -> int:
+    """``obs_dim``, the per-agent observation size of ``cfg`` (:func:`observation_layout`)."""
+    return list(observation_layout(cfg).values())[-1].stop
+
+
+def relative_observation(
+    xp: Any,
+    f: ObservationFrame,
+    uav: Any,
+    bs: Any,
+    tpos: Any,
+    tvel: Any,
+    t: Any,
+    min_rate_bps: Any,
+    scale_bps: Any,
+) -> Any:
+    """``[B, U, 7 + 6M + 4(U-1) + 2]``: the relative observation (module docstring) of every
+    agent, from positions in metres ``uav [B, U, 3]``, ``bs [B, 3]``, ``tpos``, ``tvel``
+    ``[B, M, 3]``."""
+    b, u, m = uav.shape[0], uav.shape[1], tpos.shape[1]
+    k = RELATIVE_TOKENS
+    inv_l = f.inv[0]  # 1 / L: distances
+    norm = xp.linalg.vector_norm
+    own = (uav - f.centre) * f.inv
+    to_bs = bs[:, None, :] - uav  # [B, U, 3] m
+    parts = [own, to_bs * f.inv, norm(to_bs, axis=-1)[..., None] * inv_l]
+    to_tr = tpos[:, None, :, :] - uav[:, :, None, :]  # [B, U, M, 3] m
+    vel = xp.broadcast_to(tvel[:, None, :, :2] * f.inv_v, (b, u, m, 2))
+    tr_d = norm(to_tr, axis=-1)[..., None] * inv_l
+    parts.append(xp.concat([to_tr * f.inv, vel, tr_d], axis=-1).reshape(b, u, k.train_dim * m))
+    if u > 1:
+        to_o = uav[:, f.others] - uav[:, :, None, :]  # [B, U, U-1, 3] m
+        o_d = norm(to_o, axis=-1)[..., None] * inv_l
+        parts.append(xp.concat([to_o * f.inv, o_d], axis=-1).reshape(b, u, k.other_dim * (u - 1)))
+    to_go = 1.0 - xp.astype(t, f.dtype) / f.horizon
+    rate = xp.log1p(min_rate_bps / scale_bps)
+    tail = xp.concat([to_go[:, None], rate[:, None]], axis=-1)
+    parts.append(xp.broadcast_to(tail[:, None, :], (b, u, 2)))
+    return xp.concat(parts, axis=-1)

@@ -33,12 +33,13 @@ import numpy as np
 import torch
 
 from marl_irs.assignment import FAST_CLASS_RTOL, FAST_MAX_CLASSES
+from marl_irs.assignment.class_sums import uav_classes_one
 from marl_irs.assignment.counts_np import class_counts_np, class_swaps_np, fill_class, fill_levels
 from marl_irs.assignment.multiclass import class_segments
 from marl_irs.channel import LOG_CEIL, LOG_FLOOR, coherent_rate
 from marl_irs.config import EnvConfig
 from marl_irs.geometry import element_offsets
-from marl_irs.sim.slot import slot_rates
+from marl_irs.sim.slot import incoherent_uavs, slot_rates
 
 __all__ = [
     "NUMPY_DTYPES",
@@ -89,7 +90,10 @@ class SingleEnvKernels:
         self.to_rate = p.bandwidth_hz / math.log(2.0)
         # below this log g, log(1 + g) = g within a quarter of the output dtype's epsilon
         self.log_g_linear = math.log(0.5 * float(np.finfo(self.dt).eps))
-        self.numpy_slot = cfg.assignment == "fast" and cfg.phase_bits is None
+        # incoherent inter-UAV combining (powers add) takes the torch slot
+        self.numpy_slot = (
+            cfg.assignment == "fast" and cfg.phase_bits is None and not incoherent_uavs(cfg)
+        )
         self.ar_m = np.arange(cfg.n_train)  # train ids
         self.ar_n = np.arange(cfg.n_uav * p.n_elements)
 
@@ -172,25 +176,20 @@ class SingleEnvKernels:
         one class or unclean ones (the torch slot: its sum order, the refinement)."""
         m, un = wt.shape
         u, dt, rtol = self.cfg.n_uav, wt.dtype, FAST_CLASS_RTOL
-        w3 = wt.reshape(m, u, -1)
-        hi, lo = np.maximum.reduce(w3, axis=2), np.minimum.reduce(w3, axis=2)  # [M, U]
-        e0, e1 = w3[:, :-1, -1], w3[:, 1:, 0]  # the elements either side of a UAV boundary
-        if bool((hi <= lo * (1.0 + rtol)).all()) and bool(
-            (np.abs(e1 - e0) > rtol * np.maximum(e1, e0)).any(0).all()
-        ):  # one class per UAV
-            size = np.full(u, un // u)
-            csum = np.cumsum(w3, axis=2, dtype=np.float64)[:, :, -1]
-        else:  # classes across or within UAVs: fast_counts' cuts
-            starts = class_segments(wt.T)[:-1]
-            if starts.size == 1 or starts.size > FAST_MAX_CLASSES:
-                return None
-            hi = np.maximum.reduceat(wt, starts, axis=1)
-            if not bool((hi <= np.minimum.reduceat(wt, starts, axis=1) * (1.0 + rtol)).all()):
-                return None
-            size = np.diff(np.append(starts, un))
-            csum = np.stack(
-                [np.cumsum(wt[:, i : i + k], 1, np.float64)[:, -1] for i, k in zip(starts, size)], 1
-            )
+        one = uav_classes_one(wt, u, rtol)  # one class per UAV: one compiled call
+        if one is not None:
+            return one
+        # classes across or within UAVs: fast_counts' cuts
+        starts = class_segments(wt.T)[:-1]
+        if starts.size == 1 or starts.size > FAST_MAX_CLASSES:
+            return None
+        hi = np.maximum.reduceat(wt, starts, axis=1)
+        if not bool((hi <= np.minimum.reduceat(wt, starts, axis=1) * (1.0 + rtol)).all()):
+            return None
+        size = np.diff(np.append(starts, un))
+        csum = np.stack(
+            [np.cumsum(wt[:, i : i + k], 1, np.float64)[:, -1] for i, k in zip(starts, size)], 1
+        )
         h = np.maximum((csum / size).T.astype(dt), self.tiny)  # [G, M] class means
         kk = class_counts_np(h, size)
         train_of = np.repeat(np.tile(self.ar_m, len(size)), kk.reshape(-1))

@@ -12,31 +12,43 @@ import functools
 import torch
 from torch import Tensor
 
-from marl_irs.assignment import fast_factored, solve, solve_fast_unchecked
+from marl_irs.assignment import fast_factored, solve, solve_fast_unchecked, solve_incoherent
 from marl_irs.channel import (
     additive_weight_factors,
     coherent_rate,
     element_weights,
+    incoherent_rate,
     slot_averaged_rates,
     substep_times,
     train_positions_at,
     train_rates,
+    uav_amplitude_sums,
 )
 from marl_irs.config import EnvConfig
 from marl_irs.geometry import TrainState
-from marl_irs.scenario import Scenario, paper_scenario
+from marl_irs.scenario import Scenario, paper_scenario, su_start_m
 
 __all__ = [
     "assign",
     "channel_weights",
     "elements_per_train",
     "fast_product_slot",
+    "incoherent_slot",
+    "incoherent_uavs",
+    "layout_scale",
     "paper_template",
     "reward_scale",
+    "static_mean_rate",
     "slot_averaged",
     "slot_rates",
     "slot_rates_and_counts",
 ]
+
+
+def incoherent_uavs(cfg: EnvConfig) -> bool:
+    """Whether the train rates add the UAVs' signals in power: ``cfg.inter_uav="incoherent"``
+    with several UAVs in the coherent model (docs/model.md, "Combining across UAVs")."""
+    return cfg.rate_model == "coherent" and cfg.inter_uav == "incoherent" and cfg.n_uav > 1
 
 
 def channel_weights(cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor) -> Tensor:
@@ -108,6 +120,8 @@ def slot_rates_and_counts(
     """:func:`slot_rates`, with each UAV's elements per train ``[B, U, M]`` (long) where the
     assignment hands them over (the one-UAV ``fast`` slot), else ``None``."""
     method = method or cfg.assignment
+    if incoherent_uavs(cfg):  # several UAVs whose signals add in power
+        return incoherent_slot(cfg, bs, uavs, trains, method, seed)
     if method == "fast" and cfg.rate_model == "additive" and cfg.phase_bits is None:
         out = fast_product_slot(cfg, bs, uavs, trains)
         if out is not None:
@@ -128,6 +142,39 @@ def slot_rates_and_counts(
         rates = coherent_rate(served, cfg.channel)
     else:
         rates = served
+    return rates, train_of, None
+
+
+def incoherent_slot(
+    cfg: EnvConfig, bs: Tensor, uavs: Tensor, trains: Tensor, method: str, seed: int | None
+) -> tuple[Tensor, Tensor, None]:
+    """:func:`slot_rates_and_counts` where several UAVs' signals add in power
+    (:func:`incoherent_uavs`; docs/model.md, "Combining across UAVs"): ``fast`` and ``exact``
+    by :func:`marl_irs.assignment.solve_incoherent` on the coherent weights, ``equal`` and
+    ``random`` as on every path (:func:`assign`); the rates
+    ``B log2(1 + sum_u S_um^2)`` of the UAVs' amplitude sums
+    (:func:`~marl_irs.channel.incoherent_rate`; with ``cfg.phase_bits`` the magnitudes of the
+    quantised complex sums, :func:`~marl_irs.channel.train_rates`)."""
+    w = channel_weights(cfg, bs, uavs, trains)
+    n, m = w.shape[-2:]
+    n_uav = uavs.shape[-2]
+    if method in ("fast", "exact"):
+        kw = {
+            "rel_gap": cfg.assignment_rel_gap,
+            "time_limit_s": cfg.assignment_time_limit_s,
+            "work_limit": cfg.assignment_work_limit,
+        }
+        a = solve_incoherent(
+            w.reshape(-1, n, m), n_uav, method, **(kw if method == "exact" else {})
+        )
+        train_of = a.train_of.reshape(*w.shape[:-2], n)
+    else:
+        train_of = assign(w, method, seed=seed)
+    if cfg.phase_bits is not None:
+        p = cfg.channel
+        rates = train_rates(bs, uavs, trains, train_of, p, "coherent", cfg.phase_bits, "incoherent")
+    else:
+        rates = incoherent_rate(uav_amplitude_sums(w, train_of, n_uav), cfg.channel)
     return rates, train_of, None
 
 
@@ -182,6 +229,37 @@ def paper_template(cfg: EnvConfig, dtype: torch.dtype, device: str) -> Scenario:
     return paper_scenario(cfg, 1, dtype, device)
 
 
+def static_mean_rate(
+    cfg: EnvConfig,
+    bs_m: Tensor,
+    uav_m: Tensor,
+    trains: TrainState,
+    floor: float = 1e-9,
+    chunk: int = 4096,
+) -> Tensor:
+    """``[B]``: the mean ``R̄(k)``, ``k = 1..horizon``, of UAVs hovering at ``uav_m [B, U, 3]``
+    while the trains of ``trains`` (their state at ``k = 0``) run their schedule, ``fast``
+    assignment, floored at ``floor * bandwidth`` (never 0). Evaluated in chunks of ``chunk``
+    (layout, slot) instances."""
+    b, h = bs_m.shape[0], cfg.horizon
+    ks = torch.arange(1, h + 1, dtype=trains.s_m.dtype, device=trains.s_m.device)
+    rows = torch.arange(b, device=bs_m.device).repeat_interleave(h)  # (layout, slot) pairs
+    steps = ks.repeat(b)
+    total = torch.zeros(b, dtype=torch.float64, device=bs_m.device)
+    for r, k in zip(rows.split(chunk), steps.split(chunk)):
+        t = TrainState(
+            trains.vertices[r],
+            trains.cum_len[r],
+            trains.track_of[r],
+            trains.s_m[r] + trains.v_mps[r] * (k[:, None] * cfg.dt_s),
+            trains.v_mps[r],
+        )
+        pos, _ = t.positions()
+        rates, _ = slot_rates(cfg, bs_m[r], uav_m[r], pos, method="fast")
+        total.index_add_(0, r, rates.amin(-1).double())
+    return (total / h).clamp_min(floor * cfg.channel.bandwidth_hz)
+
+
 @functools.lru_cache(maxsize=64)
 def reward_scale(cfg: EnvConfig) -> float:
     """The rate (bit/s) that normalises R̄ in the rewards.
@@ -189,30 +267,23 @@ def reward_scale(cfg: EnvConfig) -> float:
     ``cfg.reward_scale_bps`` if set; else the mean R̄(k), k = 1..horizon, of the static SU UAV
     (the default start of the paper layout) on this config's paper layout with the ``fast``
     assignment, floored at ``1e-9 * bandwidth`` (so it is never 0). Computed once per config.
+    With ``cfg.reward_scale_of = "layout"`` the episodes use :func:`layout_scale` instead.
     """
     if cfg.reward_scale_bps is not None:
         return float(cfg.reward_scale_bps)
     c = dataclasses.replace(cfg, layout="paper", uav=dataclasses.replace(cfg.uav, start_m=None))
     sc = paper_template(c, torch.float64, "cpu")
-    tr = sc.trains
-    ks = torch.arange(1, c.horizon + 1, dtype=torch.float64)
-    total = 0.0
-    for chunk in ks.split(2048):
-        n = chunk.shape[0]
-        s = tr.s_m + tr.v_mps * (chunk[:, None] * c.dt_s)  # [n, M]
-        t = TrainState(
-            tr.vertices.expand(n, -1, -1, -1),
-            tr.cum_len.expand(n, -1, -1),
-            tr.track_of.expand(n, -1),
-            s,
-            tr.v_mps.expand(n, -1),
-        )
-        pos, _ = t.positions()
-        bs, uav = sc.bs_m.expand(n, 3), sc.uav_start_m.expand(n, -1, -1)
-        rates, _ = slot_rates(c, bs, uav, pos, method="fast")
-        total += float(rates.amin(-1).sum())
-    mean = total / c.horizon
-    return max(mean, 1e-9 * c.channel.bandwidth_hz)
+    return float(static_mean_rate(c, sc.bs_m, sc.uav_start_m, sc.trains)[0])
+
+
+def layout_scale(cfg: EnvConfig, sc: Scenario) -> Tensor:
+    """``[B]`` reward scales of the layouts of ``sc`` (``reward_scale_of = "layout"``): per
+    layout, the mean R̄(k) of static UAVs at its SU positions
+    (:func:`marl_irs.scenario.su_start_m`) over its episode (:func:`static_mean_rate`), so that
+    every episode's rewards are O(1) whatever its geometry. Floored at ``1e-12 * bandwidth``
+    (random layouts' static rates span 1e-4 to 1 bit/s at table 1's radio)."""
+    su_m = su_start_m(cfg, sc.bs_m, sc.trains.vertices[:, 0])
+    return static_mean_rate(cfg, sc.bs_m, su_m, sc.trains, floor=1e-12)
 
 
 def slot_averaged(
@@ -238,4 +309,5 @@ def slot_averaged(
         phase_trains_sub=train_positions_at(trains, t_ref),
         model=cfg.rate_model,
         phase_bits=cfg.phase_bits,
+        inter_uav="incoherent" if incoherent_uavs(cfg) else "coherent",
     )

@@ -47,6 +47,7 @@ SAFE_ON_RESUME = (
     "checkpoint",
     "buffer.in_checkpoint",
     "threads",
+    "device",
     "stop_after_batches",
 )
 #: how this process was started, not what the run is: neither compared nor recorded

@@ -16,27 +16,19 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
 from marl_irs.config import EnvConfig, env_config_from_dict
 from marl_irs.config.validate import ConfigError, check_bool, check_choice, check_number, store
-
-#: config keys added after checkpoints were written, with the default that reproduces the
-#: behaviour before them: a checkpoint without the key is read as having that default
-ADDED_LATER: dict[str, Any] = {
-    "env.assignment_work_limit": None,
-    "env.phase_update_s": None,
-    "env.channel.cell_gain": "pattern",
-    "env.channel.multiuser": "multicast",
-    "eval.work_limit": None,
-}
-
+from marl_irs.training.added_later import ADDED_LATER, without_added_later  # noqa: F401
 
 BACKENDS = ("batched", "pettingzoo")
 LOGGERS = ("wandb", "csv", "tensorboard", "none")
 ACTIVATIONS = ("relu", "tanh", "elu")
+ARCHS = ("mlp", "set")
 
 
 def _field(p: str, name: str) -> str:
@@ -68,19 +60,30 @@ def _str(obj: Any, p: str, name: str) -> None:
 
 @dataclass(frozen=True)
 class NetworkConfig:
-    """Actor and critic MLPs (``torchrl.modules.MultiAgentMLP``)."""
+    """Actor and critics: MLPs (``torchrl.modules.MultiAgentMLP``) or set networks
+    (:mod:`marl_irs.training.set_modules`)."""
 
     hidden: int = 256  #: units per hidden layer
     depth: int = 2  #: hidden layers
     activation: str = "relu"  #: relu | tanh | elu
     share_params: bool = True  #: one network for all UAVs (parameter sharing)
     centralised_critic: bool = True  #: critics see every UAV's observation and action
+    #: mlp: one MLP over the flat observation (sized for one U and M) | set: per-token encoders
+    #: and mean + max pooling over trains and other UAVs, the same parameters for any U and M
+    #: (needs env.observation = relative and share_params)
+    arch: str = "mlp"
 
     def validate(self, p: str) -> None:
         _int(self, p, "hidden", 1, 8192)
         _int(self, p, "depth", 0, 16)
         check_choice(f"{p}.activation", self.activation, ACTIVATIONS)
         _bool(self, p, "share_params", "centralised_critic")
+        check_choice(f"{p}.arch", self.arch, ARCHS)
+        if self.arch == "set" and not self.share_params:
+            raise ConfigError(
+                f"{p}.arch = 'set' needs {p}.share_params = true (one network for any number "
+                "of UAVs)"
+            )
 
 
 @dataclass(frozen=True)
@@ -161,6 +164,11 @@ class EvalConfig:
     work_limit: float | None = None
     oracle: bool = True  #: compute the DP oracle on the paper scenario (1 UAV) for the gap
     figure: bool = True  #: trajectory figure at each evaluation
+    #: score every layout of both sets against its own reference planner and the greedy
+    #: controller (planned once, at the start): ``eval/<set>/reference_fraction`` (mean over
+    #: layouts of policy / reference) and ``eval/<set>/over_greedy``; the per-layout values go
+    #: to ``summary.json``'s ``layouts``
+    reference: bool = False
 
     def validate(self, p: str) -> None:
         _int(self, p, "every_batches", 0, 1e9)
@@ -171,7 +179,7 @@ class EvalConfig:
         for name in ("time_limit_s", "work_limit"):
             if getattr(self, name) is not None:
                 _real(self, p, name, lo=0.0, hi=1e6, lo_open=True)
-        _bool(self, p, "oracle", "figure")
+        _bool(self, p, "oracle", "figure", "reference")
 
 
 @dataclass(frozen=True)
@@ -223,6 +231,10 @@ class TrainConfig:
     env_runtime: EnvRuntimeConfig = field(default_factory=EnvRuntimeConfig)  #: env.backend, ...
     seed: int = 0
     threads: int = 1  #: torch threads (0 = torch's default; 1 is fastest on 2 cores)
+    #: torch device of the batched env, the networks, the replay buffer and the updates: cpu |
+    #: cuda | cuda:N | auto (cuda where available, else cpu). Evaluation and the pettingzoo
+    #: backend run on the CPU; CP-SAT (exact) always does.
+    device: str = "cpu"
     resume: str | None = None  #: run directory or checkpoint to continue from
     resume_to_new_dir: bool = False  #: continue a resumed run in a new directory (else its own)
     overwrite: bool = False  #: start in a directory holding another run's results (deletes them)
@@ -239,10 +251,32 @@ class TrainConfig:
         self.env_runtime.validate("env")
         _int(self, "", "seed", 0, 2**62)
         _int(self, "", "threads", 0, 1024)
+        if not isinstance(self.device, str) or not re.fullmatch(
+            r"cpu|auto|cuda(:\d+)?", self.device
+        ):
+            raise ConfigError(
+                f"device = {self.device!r} must be one of cpu, cuda, cuda:<index>, auto"
+            )
+        if self.device != "cpu" and self.env_runtime.backend != "batched":
+            raise ConfigError(
+                f"device = {self.device!r} needs env.backend = batched (the pettingzoo backend"
+                " steps on the CPU); use device=cpu with env.backend=pettingzoo"
+            )
         for name in ("network", "optim", "collector", "buffer", "eval", "checkpoint", "logger"):
             getattr(self, name).validate(name)
+        if self.network.arch == "set" and self.env.observation != "relative":
+            raise ConfigError(
+                "network.arch = 'set' needs env.observation = 'relative' (the token layout a "
+                f"set network splits), got env.observation = {self.env.observation!r}"
+            )
         if self.stop_after_batches is not None:
             _int(self, "", "stop_after_batches", 1, 1e12)
+        if self.seed == self.eval.scenario_seed:
+            raise ConfigError(
+                f"eval.scenario_seed = {self.eval.scenario_seed} must differ from"
+                f" seed = {self.seed}: the held-out layouts would be drawn from the training"
+                " stream's generator"
+            )
         if self.resume is not None and (not isinstance(self.resume, str) or not self.resume):
             raise ConfigError(
                 f"resume = {self.resume!r} must be a run directory or checkpoint path (a string)"
@@ -266,23 +300,15 @@ class TrainConfig:
         Checkpoints store it; resuming refuses a checkpoint whose fingerprint differs (another
         env, network or optimiser configuration). Budgets, logging and eval are excluded.
         """
-        env = self.env.to_dict()
         # keys added later, at the default that reproduces the behaviour before them, are left
         # out, so that older checkpoints resume (ADDED_LATER)
-        for key, default in ADDED_LATER.items():
-            path = key.split(".")
-            if path[0] != "env":
-                continue
-            node = env
-            for part in path[1:-1]:
-                node = node.get(part, {}) if isinstance(node, dict) else {}
-            if isinstance(node, dict) and path[-1] in node and node[path[-1]] == default:
-                node.pop(path[-1])
+        env = without_added_later("env", self.env.to_dict())
+        network = without_added_later("network", dataclasses.asdict(self.network))
         keep = {
             "env": env,
             "backend": self.env_runtime.backend,
             "num_envs": self.env_runtime.num_envs,
-            "network": dataclasses.asdict(self.network),
+            "network": network,
             "optim": dataclasses.asdict(self.optim),
             "frames_per_batch": self.frames_per_batch,
             "buffer_capacity": self.buffer.capacity,

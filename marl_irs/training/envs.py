@@ -10,6 +10,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, RewardScaling, SerialEnv, TransformedEnv
 
+from marl_irs.config import ConfigError
 from marl_irs.envs import GROUP
 from marl_irs.sim import Simulator
 from marl_irs.training.config import TrainConfig
@@ -28,13 +29,29 @@ def _pettingzoo_env(cfg: TrainConfig, seed: int) -> EnvBase:
     )
 
 
-def make_env(cfg: TrainConfig, seed: int) -> EnvBase:
-    """The training env of ``cfg.env_runtime.backend`` with ``num_envs`` environments, seeded."""
+def resolve_device(name: str) -> torch.device:
+    """The torch device of ``TrainConfig.device`` (``auto``: cuda where available); a CUDA
+    device that is not there is a :class:`~marl_irs.config.ConfigError` naming ``device``."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(name)
+    if dev.type == "cuda":
+        n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if (dev.index or 0) >= n:
+            raise ConfigError(
+                f"device = {name!r}: this machine has {n} CUDA device(s); use device=cpu or auto"
+            )
+    return dev
+
+
+def make_env(cfg: TrainConfig, seed: int, device: torch.device | str = "cpu") -> EnvBase:
+    """The training env of ``cfg.env_runtime.backend`` with ``num_envs`` environments, seeded;
+    the batched one on ``device``."""
     num_envs = cfg.env_runtime.num_envs
     if cfg.env_runtime.backend == "batched":
         from marl_irs.envs import IRSUAVBatchedEnv
 
-        env = IRSUAVBatchedEnv(num_envs=num_envs, config=cfg.env, seed=seed)
+        env = IRSUAVBatchedEnv(num_envs=num_envs, config=cfg.env, seed=seed, device=device)
     elif num_envs == 1:
         env = _pettingzoo_env(cfg, seed)
     else:

@@ -38,8 +38,10 @@ from marl_irs.assignment import AssignmentNotProvenWarning
 from marl_irs.config import EnvConfig
 from marl_irs.controllers import (
     Controller,
+    GreedyController,
     OracleController,
     RandomController,
+    ReferenceController,
     RolloutResult,
     StaticController,
     rollout,
@@ -72,13 +74,15 @@ class PolicyController(Controller):
         self.actor = actor
 
     def act(self, sim: Simulator) -> Tensor:
-        obs = sim.observation().to(torch.float32)
+        param = next(self.actor.parameters(), None)  # the actor may live on another device
+        dev = param.device if param is not None else sim.device
+        obs = sim.observation().to(device=dev, dtype=torch.float32)
         b, u = obs.shape[:2]
-        group = TensorDict({"observation": obs}, batch_size=(b, u))
-        td = TensorDict({GROUP: group}, batch_size=(b,))
+        group = TensorDict({"observation": obs}, batch_size=(b, u), device=dev)
+        td = TensorDict({GROUP: group}, batch_size=(b,), device=dev)
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             self.actor(td)
-        return td.get((GROUP, "action")).to(sim.dtype)
+        return td.get((GROUP, "action")).to(device=sim.device, dtype=sim.dtype)
 
 
 def eval_config(cfg: EnvConfig, ev: EvalConfig, layout: str) -> EnvConfig:
@@ -91,6 +95,7 @@ def eval_config(cfg: EnvConfig, ev: EvalConfig, layout: str) -> EnvConfig:
         assignment_work_limit=ev.work_limit,
         layout=layout,
         reward="minrate",
+        episode_mode="trajectory",  # a hill-climb-trained policy is flown on the moving trains
     )
 
 
@@ -153,6 +158,14 @@ class Evaluator:
             # planned with the fast assignment on the grid, replayed with the eval assignment
             oracle = OracleController(method="fast")
             self.baselines["oracle"] = self.run_controller(oracle, "oracle", sets=("paper",))
+        if ev.reference:
+            # planned with the fast assignment, replayed (scored) with the eval assignment
+            # greedy with the eval assignment: the reference's own greedy candidate, so the
+            # reference is never below it on any layout
+            self.baselines["greedy"] = self.run_controller(GreedyController())
+            self.baselines["reference"] = self.run_controller(reference_controller(), "reference")
+        #: set -> controller -> Σ_k R̄(k) per layout of the newest :meth:`run` (bit/s)
+        self.per_layout: dict[str, dict[str, list[float]]] = {}
 
     def run_controller(
         self,
@@ -214,6 +227,16 @@ class Evaluator:
             metrics[ORACLE_FRACTION] = pol / max(
                 metrics["eval/paper/oracle/sum_min_rate_bps"], 1e-30
             )
+        self.per_layout = {
+            SETS[k]: {
+                name: per_layout(r[k])
+                for name, r in (("policy", runs), *self.baselines.items())
+                if k in r
+            }
+            for k in runs
+        }
+        if "reference" in self.baselines:
+            metrics.update(layout_ratios(self.per_layout))
         figure = None
         if self.cfg.eval.figure:
             shown = {"policy": runs["paper"], "static": self.baselines["static"]["paper"]}
@@ -221,6 +244,37 @@ class Evaluator:
                 shown["oracle"] = self.baselines["oracle"]["paper"]
             figure = trajectory_figure(self.sims["paper"], shown)
         return metrics, figure
+
+
+def per_layout(r: RolloutResult) -> list[float]:
+    """``Σ_k R̄(k)`` of each environment (layout) of a rollout, bit/s."""
+    return [float(v) for v in r.objective.double().cpu()]
+
+
+def layout_ratios(table: dict[str, dict[str, list[float]]]) -> dict[str, float]:
+    """``eval/<set>/reference_fraction`` and ``eval/<set>/over_greedy``: the mean over the set's
+    layouts of the policy's ``Σ_k R̄(k)`` over the reference's / the greedy controller's on the
+    same layout (each layout scored against its own planner; the layout is the unit), and
+    ``eval/<set>/reference_fraction_min`` (the worst layout)."""
+    out: dict[str, float] = {}
+    for name, rows in table.items():
+        pol = np.asarray(rows["policy"])
+        for other, key in (("reference", "reference_fraction"), ("greedy", "over_greedy")):
+            if other in rows:
+                ratio = pol / np.maximum(np.asarray(rows[other]), 1e-30)
+                out[f"eval/{name}/{key}"] = float(ratio.mean())
+                if other == "reference":
+                    out[f"eval/{name}/{key}_min"] = float(ratio.min())
+    return out
+
+
+def reference_controller() -> Controller:
+    """The per-layout reference of the evaluation
+    (:class:`marl_irs.controllers.ReferenceController`: the strengthened DP for one UAV,
+    iterated best response for several; never below greedy), without the ``exact`` polish of
+    the refined path (it adds a median 0.05 % for 10-25 s per one-UAV layout,
+    docs/results_reference.md)."""
+    return ReferenceController(polish=False)
 
 
 def trajectory_figure(sim: Simulator, runs: dict[str, RolloutResult]) -> np.ndarray:

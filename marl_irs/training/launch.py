@@ -28,7 +28,6 @@ CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's job log format
 
 
-
 def help_template(*, _root_: Any) -> str:
     """``hydra.help.template`` of ``configs/sac.yaml`` (the ``marl_irs_help`` resolver): every
     option of the composed config ``_root_`` with its description

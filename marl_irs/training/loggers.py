@@ -39,6 +39,7 @@ IGNORED = (
     "overwrite",
     "stop_after_batches",
     "threads",
+    "device",
     "checkpoint",
 )
 #: the files of a run directory logged as its wandb artifact

@@ -40,6 +40,7 @@ from marl_irs.training.envs import (
     make_env,
     min_rate_of,
     observation_dim,
+    resolve_device,
     set_env_rng_state,
 )
 from marl_irs.training.evaluation import Evaluator, save_figure
@@ -78,6 +79,7 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
     """
     # ---------------------------------------------------------------- config (+ resume checks)
     run_dir = Path(run_dir)
+    device = resolve_device(cfg.device)  # a missing GPU fails here, before anything is written
     state, where, resumes = None, None, []
     if cfg.resume:
         state, where, resumes = _check_resume(cfg, run_dir)
@@ -96,18 +98,20 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
     n_uav = cfg.env.n_uav
 
     # ---------------------------------------------------------------- env
-    env = make_env(cfg, seed=cfg.seed)
+    env = make_env(cfg, seed=cfg.seed, device=device)
     obs_dim = observation_dim(env)
 
     # ---------------------------------------------------------------- modules
-    actor = make_actor(obs_dim, n_uav, cfg.network)
-    critic = make_critic(obs_dim, n_uav, cfg.network)
+    actor = make_actor(obs_dim, n_uav, cfg.network).to(device)
+    critic = make_critic(obs_dim, n_uav, cfg.network).to(device)
     loss, target_update = make_loss(actor, critic, n_uav, cfg.optim)
+    loss = loss.to(device)
     optimizer = make_optimizer(loss, cfg.optim)
 
     # ---------------------------------------------------------------- replay buffer
     buffer = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(cfg.buffer.capacity), batch_size=cfg.optim.batch_size
+        storage=LazyTensorStorage(cfg.buffer.capacity, device=device),
+        batch_size=cfg.optim.batch_size,
     )
 
     # ---------------------------------------------------------------- resume
@@ -287,6 +291,8 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
         "fingerprint": cfg.fingerprint(),
         "eval": final,
     }
+    if cfg.eval.reference and evaluator.per_layout:
+        summary["layouts"] = evaluator.per_layout  # set -> controller -> Σ_k R̄(k) per layout
     if interrupted:
         summary["interrupted"] = interrupted
     if resumes:
@@ -367,7 +373,7 @@ def _save_policy(actor: torch.nn.Module, path: Path) -> None:
     """``policy.pt``: the actor's tensors only (loaded with ``weights_only=True``), atomically."""
     tmp = path.with_name(path.name + ".tmp")
     try:
-        torch.save(actor.state_dict(), tmp)
+        torch.save({k: v.detach().cpu() for k, v in actor.state_dict().items()}, tmp)
         tmp.replace(path)
     except (OSError, RuntimeError) as e:
         tmp.unlink(missing_ok=True)

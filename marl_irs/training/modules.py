@@ -3,7 +3,9 @@ loss, target updates.
 
 Everything is TorchRL: ``MultiAgentMLP`` (parameter sharing and centralised critics are its
 ``share_params`` / ``centralized`` switches), a ``TanhNormal`` ``ProbabilisticActor`` on
-``[-1, 1]^3`` per UAV, ``SACLoss`` with two Q networks and ``SoftUpdate``.
+``[-1, 1]^3`` per UAV, ``SACLoss`` with two Q networks and ``SoftUpdate``. ``network.arch =
+"set"`` puts the set networks of :mod:`marl_irs.training.set_modules` (any ``U`` and ``M``) in
+the MLPs' place, with the same keys.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from torchrl.objectives import SACLoss, SoftUpdate
 
 from marl_irs.envs import GROUP
 from marl_irs.training.config import NetworkConfig, OptimConfig
+from marl_irs.training.set_modules import SetActorNet, SetCriticNet, set_sizes
 
 OBS = (GROUP, "observation")
 ACTION = (GROUP, "action")
@@ -40,17 +43,23 @@ def make_actor(obs_dim: int, n_uav: int, net: NetworkConfig) -> ProbabilisticAct
 
     Reads ``(GROUP, "observation")`` ``[..., U, obs_dim]``, writes ``(GROUP, "action")``
     and ``(GROUP, "action_log_prob")``. Deterministic mode (evaluation) is the tanh of the mean.
+    ``net.arch == "set"``: :class:`SetActorNet`, which runs on any ``U`` and ``M`` (``obs_dim``
+    and ``n_uav`` only check the layout and size the action spec).
     """
-    mlp = MultiAgentMLP(
-        n_agent_inputs=obs_dim,
-        n_agent_outputs=2 * ACTION_DIM,
-        n_agents=n_uav,
-        centralized=False,
-        share_params=net.share_params,
-        depth=net.depth,
-        num_cells=net.hidden,
-        activation_class=_ACT[net.activation],
-    )
+    if net.arch == "set":
+        set_sizes(obs_dim, n_uav)  # a ValueError unless obs_dim is a relative layout
+        mlp: nn.Module = SetActorNet(net, ACTION_DIM)
+    else:
+        mlp = MultiAgentMLP(
+            n_agent_inputs=obs_dim,
+            n_agent_outputs=2 * ACTION_DIM,
+            n_agents=n_uav,
+            centralized=False,
+            share_params=net.share_params,
+            depth=net.depth,
+            num_cells=net.hidden,
+            activation_class=_ACT[net.activation],
+        )
     module = TensorDictModule(
         nn.Sequential(mlp, NormalParamExtractor()),
         in_keys=[OBS],
@@ -69,7 +78,14 @@ def make_actor(obs_dim: int, n_uav: int, net: NetworkConfig) -> ProbabilisticAct
 
 
 def make_critic(obs_dim: int, n_uav: int, net: NetworkConfig) -> TensorDictSequential:
-    """Q(o, a) per UAV; centralised = each UAV's Q sees all UAVs' observations and actions."""
+    """Q(o, a) per UAV; centralised = each UAV's Q sees all UAVs' observations and actions.
+    ``net.arch == "set"``: :class:`SetCriticNet` (any ``U`` and ``M``)."""
+    if net.arch == "set":
+        set_sizes(obs_dim, n_uav)
+        q = SetCriticNet(net, ACTION_DIM)
+        return TensorDictSequential(
+            TensorDictModule(q, in_keys=[OBS, ACTION], out_keys=[(GROUP, "state_action_value")])
+        )
     mlp = MultiAgentMLP(
         n_agent_inputs=obs_dim + ACTION_DIM,
         n_agent_outputs=1,

@@ -1,4 +1,5 @@
-"""Load a trained policy from a ``train/sac.py`` run directory with one call."""
+"""Load a trained policy from a ``train/sac.py`` run directory with one call, for the run's
+scenario or (a ``network.arch = "set"`` policy) for one of another size."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from pathlib import Path
 import torch
 from torchrl.modules import ProbabilisticActor
 
-from marl_irs.sim import Simulator
+from marl_irs.config import EnvConfig
+from marl_irs.sim.rules import observation_size
 from marl_irs.training.config import TrainConfig, train_config_from_dict
 from marl_irs.training.modules import make_actor
 from marl_irs.training.safe_io import check_finite
@@ -27,17 +29,38 @@ def run_config(run_dir: str | Path) -> TrainConfig:
     return train_config_from_dict(data)
 
 
-def load_policy(run_dir: str | Path) -> tuple[ProbabilisticActor, TrainConfig]:
+def load_policy(
+    run_dir: str | Path, env: EnvConfig | None = None
+) -> tuple[ProbabilisticActor, TrainConfig]:
     """The trained actor of a run (``policy.pt``, loaded with ``weights_only=True``: tensors
     only) and its config; NaN/inf weights raise :class:`~marl_irs.training.safe_io.NonFiniteError`.
+
+    ``env``: the actor is built for that scenario instead of the run's (transfer). A set policy
+    (``network.arch = "set"``) has the same parameters for any ``n_uav`` and ``n_train`` and
+    runs at every size; ``env.observation`` must be the run's, and an MLP policy needs the
+    run's ``n_uav`` and ``n_train`` (else a ``ValueError`` before anything is loaded). The returned
+    config is the run's.
 
     Wrap it in :class:`marl_irs.training.evaluation.PolicyController` for deterministic actions on a
     :class:`marl_irs.sim.Simulator`, or call the actor on a TensorDict holding
     ``(GROUP, "observation")`` (:data:`marl_irs.envs.GROUP`).
     """
     cfg = run_config(run_dir)
-    obs_dim = Simulator(cfg.env, 1, seed=0).obs_dim
-    actor = make_actor(obs_dim, cfg.env.n_uav, cfg.network)
+    target = cfg.env if env is None else env
+    if target.observation != cfg.env.observation:
+        raise ValueError(
+            f"env.observation = {target.observation!r} differs from the run's "
+            f"{cfg.env.observation!r}: the policy reads the observation it was trained on"
+        )
+    obs_dim = observation_size(target)
+    sizes = (target.n_uav, target.n_train)
+    if cfg.network.arch != "set" and sizes != (cfg.env.n_uav, cfg.env.n_train):
+        raise ValueError(
+            f"{run_dir}: an arch = {cfg.network.arch!r} policy runs only at its run's size "
+            f"(n_uav = {cfg.env.n_uav}, n_train = {cfg.env.n_train}); train with "
+            "network.arch = 'set' and env.observation = 'relative' to run at other sizes"
+        )
+    actor = make_actor(obs_dim, target.n_uav, cfg.network)
     weights = Path(run_dir) / "policy.pt"
     if not weights.is_file():
         raise FileNotFoundError(f"{run_dir}: no policy.pt (the run has not saved a checkpoint yet)")

@@ -1,0 +1,252 @@
+"""Learning that generalises (issue 14): trained policies scored layout by layout against each
+layout's own reference planner, on a fixed held-out set of random layouts and the paper layout,
+at the training size and at other sizes (transfer).
+
+Each policy (one ``train/sac.py`` run per seed) is flown deterministically on
+
+* ``heldout.layouts`` random layouts drawn from ``heldout.scenario_seed`` (never a training
+  seed: :class:`~marl_irs.training.config.TrainConfig` refuses ``seed == eval.scenario_seed``,
+  and ``tests/test_generalise.py`` checks the training stream never draws one of them), and
+* the paper layout,
+
+with the evaluation assignment (``exact`` by default, no wall-clock limit), through the
+training's own :class:`~marl_irs.training.evaluation.Evaluator` with ``eval.reference=true``:
+every layout is also flown by the greedy controller and the reference planner
+(:func:`marl_irs.training.evaluation.reference_controller`), planned once per size.
+
+Statistics: the layout is the unit. Per seed, the ratio learned / reference of each layout,
+then the mean and a 95 % Student-t interval over the layouts (``n`` = layouts); across seeds,
+the per-layout mean over seeds first, then the interval over layouts
+(:func:`~marl_irs.evaluation.stats.cluster_mean_ci`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from marl_irs.evaluation.stats import cluster_mean_ci, mean_ci
+
+log = logging.getLogger(__name__)
+
+__all__ = ["aggregate", "evaluate_runs", "generalise_report", "size_config"]
+
+
+def size_config(cfg: Any, n_uav: int, n_train: int, ev: Mapping) -> Any:
+    """The evaluation :class:`~marl_irs.training.config.TrainConfig` of a trained run's config
+    ``cfg`` at another size ``n_uav x n_train``: random layouts, UAV starts and train schedules
+    left to the layout sampler, and the held-out set and assignment of ``ev``."""
+    env = cfg.env
+    if (n_uav, n_train) != (env.n_uav, env.n_train):
+        uav = dataclasses.replace(env.uav, start_m=None)
+        train = dataclasses.replace(env.train, track=None, start_s_m=None, direction=None)
+        env = env.replace(n_uav=n_uav, n_train=n_train, uav=uav, train=train)
+    evc = dataclasses.replace(
+        cfg.eval,
+        random_scenarios=int(ev["layouts"]),
+        scenario_seed=int(ev["scenario_seed"]),
+        assignment=str(ev.get("assignment", "exact")),
+        rel_gap=float(ev.get("rel_gap", 1e-3)),
+        work_limit=ev.get("work_limit"),
+        time_limit_s=None,
+        oracle=False,
+        figure=False,
+        reference=True,
+    )
+    seed = cfg.seed if cfg.seed != evc.scenario_seed else cfg.seed + 1
+    return dataclasses.replace(cfg, env=env, eval=evc, seed=seed)
+
+
+def _transferable(cfg: Any) -> bool:
+    return getattr(cfg.network, "arch", "mlp") == "set"
+
+
+def evaluate_runs(
+    run_dirs: Sequence[Path], sizes: Sequence[Sequence[int]] | None, ev: Mapping
+) -> list[dict]:
+    """One row per (run, evaluation size): the per-layout ``Σ_k R̄(k)`` of the policy, the
+    reference, greedy and static on the held-out set and the paper layout. ``sizes`` = list of
+    ``[n_uav, n_train]`` (None: each run's training size); other sizes need a set-structured
+    policy (``network.arch=set``)."""
+    from marl_irs.training import load_policy
+    from marl_irs.training.evaluation import Evaluator
+
+    loaded = [(Path(d), *load_policy(d)) for d in run_dirs]
+    rows: list[dict] = []
+    evaluators: dict[tuple, Any] = {}
+    for run_dir, actor, cfg in loaded:
+        for u, m in sizes or [(cfg.env.n_uav, cfg.env.n_train)]:
+            u, m = int(u), int(m)
+            trained = (cfg.env.n_uav, cfg.env.n_train)
+            if (u, m) != trained and not _transferable(cfg):
+                raise ValueError(
+                    f"{run_dir} was trained at {trained[0]} x {trained[1]} with an MLP policy,"
+                    f" whose input size fixes the numbers of UAVs and trains: it cannot run at"
+                    f" {u} x {m} (train with network.arch=set env.observation=relative)"
+                )
+            ecfg = size_config(cfg, u, m, ev)
+            key = (repr(ecfg.env), repr(ecfg.eval))
+            if key not in evaluators:  # baselines (greedy, reference) planned once per size
+                log.info("planning the reference and greedy controllers at %d x %d", u, m)
+                evaluators[key] = Evaluator(ecfg)
+            evaluator = evaluators[key]
+            metrics, _ = evaluator.run(actor)
+            rows.append(
+                {
+                    "run": str(run_dir),
+                    "seed": cfg.seed,
+                    "train_size": list(trained),
+                    "eval_size": [u, m],
+                    "layouts": evaluator.per_layout,
+                    "uncertified": {c: sum(v.values()) for c, v in evaluator.uncertified.items()},
+                    "metrics": metrics,
+                }
+            )
+    return rows
+
+
+def _ratios(rows: Mapping[str, Sequence[float]], num: str, den: str) -> list[float]:
+    return [a / max(b, 1e-30) for a, b in zip(rows[num], rows[den])]
+
+
+def aggregate(rows: Sequence[dict]) -> list[dict]:
+    """Per (training size, evaluation size): each seed's held-out mean ratio to the reference
+    with its 95 % interval over layouts, its paper-layout ratio and its ratio to greedy, and the
+    interval over layouts of the seeds' per-layout mean."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((tuple(r["train_size"]), tuple(r["eval_size"])), []).append(r)
+    out = []
+    for (ts, es), rs in groups.items():
+        seeds = []
+        for r in rs:
+            held, paper = r["layouts"]["heldout"], r["layouts"]["paper"]
+            ratio = _ratios(held, "policy", "reference")
+            seeds.append(
+                {
+                    "seed": r["seed"],
+                    "heldout": mean_ci(ratio).to_dict(),
+                    "heldout_min": min(ratio),
+                    "paper": _ratios(paper, "policy", "reference")[0],
+                    "over_greedy_heldout": mean_ci(_ratios(held, "policy", "greedy")).to_dict(),
+                    "over_greedy_paper": _ratios(paper, "policy", "greedy")[0],
+                    "beats_greedy": sum(a >= b for a, b in zip(held["policy"], held["greedy"])),
+                    "n_layouts": len(ratio),
+                    "uncertified": r["uncertified"],
+                }
+            )
+        first = rs[0]["layouts"]["heldout"]
+        pooled = cluster_mean_ci(
+            [_ratios(r["layouts"]["heldout"], "policy", "reference") for r in rs]
+        )
+        out.append(
+            {
+                "train_size": list(ts),
+                "eval_size": list(es),
+                "seeds": seeds,
+                "heldout_over_seeds": pooled.to_dict(),
+                "greedy_over_reference": mean_ci(_ratios(first, "greedy", "reference")).to_dict(),
+            }
+        )
+    return out
+
+
+def _ci(d: Mapping, pct: bool = True) -> str:
+    if pct:
+        return f"{100 * d['mean']:.1f} [{100 * d['lo']:.1f}, {100 * d['hi']:.1f}]"
+    return f"{d['mean']:.3f} [{d['lo']:.3f}, {d['hi']:.3f}]"
+
+
+def generalise_report(table: Sequence[dict], command: str, header: str) -> str:
+    """Markdown of :func:`aggregate`'s table, with the command and the statistics' unit."""
+    lines = [
+        header,
+        "",
+        f"Command: `{command}`",
+        "",
+        "Learned / reference in %: mean over held-out layouts [95 % Student-t interval, the layout"
+        " is the unit, n = layouts]; paper: the paper layout alone; over greedy: learned / greedy"
+        " (x, mean over layouts); beats greedy: held-out layouts where learned >= greedy.",
+        "",
+        "| trained at | run at | seed | held-out: learned / reference [%] | worst layout [%]"
+        " | paper layout [%] | held-out: learned / greedy | paper: learned / greedy"
+        " | beats greedy | uncertified slots |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for g in table:
+        ts = "{} x {}".format(*g["train_size"])
+        es = "{} x {}".format(*g["eval_size"])
+        for s in g["seeds"]:
+            lines.append(
+                f"| {ts} | {es} | {s['seed']} | {_ci(s['heldout'])} | {100 * s['heldout_min']:.1f}"
+                f" | {100 * s['paper']:.1f} | {_ci(s['over_greedy_heldout'], pct=False)}"
+                f" | {s['over_greedy_paper']:.3f} | {s['beats_greedy']}/{s['n_layouts']}"
+                f" | {sum(s['uncertified'].values())} |"
+            )
+        lines.append(
+            f"| {ts} | {es} | all (per-layout mean over seeds) | {_ci(g['heldout_over_seeds'])}"
+            f" | | | | | | |"
+        )
+    lines += [
+        "",
+        "Greedy / reference on the same held-out layouts (%, mean [95 % interval over layouts]): "
+        + "; ".join(
+            "{} x {}: {}".format(*g["eval_size"], _ci(g["greedy_over_reference"])) for g in table
+        )
+        + ".",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def run(opts: Mapping, out: Path, command: str) -> dict:
+    """``eval/generalise.py``: train (or take) the runs of ``opts``, evaluate them at every
+    size of ``opts["sizes"]`` on the held-out set, write ``generalise.json`` and
+    ``results_generalise.md`` into ``out`` (and ``docs/`` with ``publish``)."""
+    import json
+    import subprocess
+    import time
+
+    from marl_irs.evaluation.machine import ROOT, machine_info
+    from marl_irs.evaluation.runs import policy_runs, training_info
+
+    t0 = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    threads = int(opts.get("threads", 1))
+    run_dirs, _ = policy_runs(opts, out, threads)
+    rows = evaluate_runs(run_dirs, opts.get("sizes"), opts["heldout"])
+    table = aggregate(rows)
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+    except OSError:  # pragma: no cover - no git
+        rev = "unknown"
+    mi = machine_info()
+    header = (
+        "# Generalisation: held-out layouts, each scored against its own reference\n\n"
+        f"Generated on {time.strftime('%Y-%m-%d %H:%M', time.gmtime())} UTC at commit {rev};"
+        f" machine: {mi.get('cpu', '?')}, {mi.get('cores', '?')} cores."
+        f" Evaluation wall time {time.perf_counter() - t0:.0f} s. Held-out set:"
+        f" {opts['heldout']['layouts']} random layouts from scenario seed"
+        f" {opts['heldout']['scenario_seed']}, assignment {opts['heldout'].get('assignment')}."
+    )
+    md = generalise_report(table, command, header)
+    info = training_info(run_dirs)
+    md += (
+        "\nTraining runs: "
+        + "; ".join(
+            f"seed {i.get('seed')}: {i.get('frames')} env-steps,"
+            f" {float(i.get('wall_time_s') or 0) / 60:.1f} min"
+            for i in info
+        )
+        + ".\n"
+    )
+    data = {"rows": rows, "table": table, "training": info, "command": command, "commit": rev}
+    (out / "generalise.json").write_text(json.dumps(data, indent=1))
+    (out / "results_generalise.md").write_text(md)
+    if opts.get("publish"):
+        (ROOT / "docs" / str(opts.get("report", "results_generalise.md"))).write_text(md)
+    return data

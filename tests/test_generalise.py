@@ -1,0 +1,222 @@
+"""Generalisation (issue 14): held-out layouts, per-layout reference scoring in evaluation."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from marl_irs.config import ConfigError
+from marl_irs.sim import Simulator
+from marl_irs.training.config import train_config_from_dict
+from marl_irs.training.evaluation import Evaluator, eval_config, layout_ratios
+from marl_irs.training.launch import train_composed
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _layouts(sim: Simulator) -> torch.Tensor:
+    """``[B, 3 + 3]``: the BS and the first track vertex of each env, after a reset."""
+    return torch.cat([sim.bs, sim.trains.vertices[:, 0, 0]], dim=-1).double()
+
+
+def _tiny(**eval_kw) -> dict:
+    return {
+        "env": {"layout": "random", "horizon": 4, "num_envs": 4},
+        "eval": {"random_scenarios": 3, "oracle": False, "figure": False, **eval_kw},
+    }
+
+
+def test_heldout_layouts_are_identical_across_runs_and_disjoint_from_training() -> None:
+    cfg = train_config_from_dict(_tiny(random_scenarios=20))
+    ev = cfg.eval
+    rcfg = eval_config(cfg.env, ev, "random")
+    a = Simulator(rcfg, ev.random_scenarios, seed=ev.scenario_seed)
+    b = Simulator(rcfg, ev.random_scenarios, seed=ev.scenario_seed)
+    held = _layouts(a)
+    assert held.shape[0] == 20 and torch.equal(held, _layouts(b))  # identical across runs
+    # the training stream of several seeds over many episodes never draws a held-out layout
+    for seed in range(4):
+        train = Simulator(cfg.env, cfg.env_runtime.num_envs, seed=seed)
+        for _ in range(25):
+            seen = _layouts(train)
+            gap = torch.cdist(seen, held).min()
+            assert gap > 1e-3, f"seed {seed}: a held-out layout was drawn in training"
+            train.reset()
+    # and training may not use the held-out stream's seed
+    with pytest.raises(ConfigError, match="eval.scenario_seed"):
+        train_config_from_dict({"seed": 7, "eval": {"scenario_seed": 7}})
+
+
+def test_layout_ratios_are_per_layout_means() -> None:
+    table = {
+        "heldout": {"policy": [1.0, 3.0], "reference": [2.0, 4.0], "greedy": [1.0, 2.0]},
+        "paper": {"policy": [5.0], "reference": [10.0]},
+    }
+    m = layout_ratios(table)
+    assert m["eval/heldout/reference_fraction"] == pytest.approx((0.5 + 0.75) / 2)
+    assert m["eval/heldout/reference_fraction_min"] == pytest.approx(0.5)
+    assert m["eval/heldout/over_greedy"] == pytest.approx((1.0 + 1.5) / 2)
+    assert m["eval/paper/reference_fraction"] == pytest.approx(0.5)
+    assert "eval/paper/over_greedy" not in m
+
+
+def test_evaluator_scores_each_layout_against_its_reference() -> None:
+    cfg = train_config_from_dict(_tiny(reference=True, assignment="fast"))
+    evaluator = Evaluator(cfg)
+    ref = evaluator.baselines["reference"]
+    greedy = evaluator.baselines["greedy"]
+    assert set(ref) == {"paper", "random"} and ref["random"].objective.shape == (3,)
+    # the reference is never below the greedy controller on any layout (it includes greedy)
+    for k in ref:
+        assert torch.all(ref[k].objective >= greedy[k].objective * (1 - 1e-9))
+    static = evaluator.baselines["static"]
+    # a fixed policy (hover): its per-layout ratios to the reference, averaged over layouts
+    metrics, _ = evaluator.run(_HoverActor())
+    table = evaluator.per_layout["heldout"]
+    assert len(table["policy"]) == 3 and len(table["reference"]) == 3
+    assert metrics["eval/heldout/reference_fraction"] == pytest.approx(
+        sum(p / r for p, r in zip(table["policy"], table["reference"])) / 3
+    )
+    assert table["static"] == pytest.approx(static["random"].objective.tolist())
+
+
+class _HoverActor(torch.nn.Module):
+    """A stand-in actor that outputs zeros (hover): a fixed policy to score."""
+
+    def forward(self, td):
+        obs = td.get(("uav", "observation"))
+        td.set(("uav", "action"), torch.zeros(*obs.shape[:-1], 3))
+        return td
+
+
+def test_training_with_reference_records_per_layout_values(tmp_path: Path) -> None:
+    with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
+        raw = compose(
+            "sac",
+            overrides=[
+                "preset=quick",
+                "env=random",
+                "env.horizon=4",
+                "logger=none",
+                "eval.reference=true",
+                "eval.random_scenarios=2",
+                "eval.assignment=fast",
+                "eval.figure=false",
+            ],
+        )
+    summary = train_composed(raw, tmp_path / "run")
+    on_disk = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert on_disk["finished"] and on_disk["layouts"] == summary["layouts"]
+    held = summary["layouts"]["heldout"]
+    assert {"policy", "reference", "greedy", "static", "random"} <= set(held)
+    assert all(len(v) == 2 for v in held.values())
+    assert 0 < summary["eval"]["eval/heldout/reference_fraction"] <= 1.5
+
+
+def test_generalise_script_trains_evaluates_and_reports(tmp_path: Path) -> None:
+    """``eval/generalise.py`` end to end with a tiny budget (one quick training, 2 layouts)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "gen"
+    cmd = [
+        sys.executable,
+        str(ROOT / "eval" / "generalise.py"),
+        "seeds=1",
+        'train_overrides=["env=random","preset=quick","env.horizon=4"]',
+        "heldout.layouts=2",
+        "heldout.assignment=fast",
+        f"hydra.run.dir={out}",
+    ]
+    env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    data = json.loads((out / "generalise.json").read_text())
+    (row,) = data["rows"]
+    held = row["layouts"]["heldout"]
+    assert len(held["policy"]) == 2 and len(held["reference"]) == 2
+    (group,) = data["table"]
+    seed = group["seeds"][0]
+    ratio = [p / r for p, r in zip(held["policy"], held["reference"])]
+    assert seed["heldout"]["mean"] == pytest.approx(sum(ratio) / 2)
+    assert seed["heldout"]["n"] == 2  # the layout is the unit
+    md = (out / "results_generalise.md").read_text()
+    assert "python eval/generalise.py" in md and "| 1 x 4 | 1 x 4 | 0 |" in md
+
+
+# ---------------------------------------------------------------- the scaling study resumes
+TINY = [
+    "env.num_envs=4",
+    "env.horizon=4",
+    "collector.init_random_frames=16",
+    "network.hidden=32",
+    "optim.batch_size=16",
+]
+
+
+def test_scaling_point_continues_a_cut_off_training_and_keeps_finished_points(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from marl_irs.evaluation import scaling
+
+    point = {"n_uav": 1, "n_train": 4, "side": 4}
+    train = {"total_frames": 64, "eval_every_batches": 1, "checkpoint_every_batches": 1}
+    run_dir = tmp_path / "u1" / "train"
+    cut = {"train": {**train, "overrides": [*TINY, "stop_after_batches=1"]}, "eval": {}}
+    first = scaling._train(point, cut, run_dir, threads=1)
+    assert not first["finished"] and first["frames"] == 16  # cut off after one batch of 4 x 4
+    full = {"train": {**train, "overrides": TINY}, "eval": {}}
+    second = scaling._train(point, full, run_dir, threads=1)
+    assert second["finished"] and second["frames"] == 64
+    assert len(second["resumes"]) == 1  # continued from the checkpoint, not trained afresh
+    # a finished point (point.json) is kept as it is: nothing is measured or trained again
+    kept = {**point, "objective_bps": {"learned": 1.0}}
+    (tmp_path / "u1" / "point.json").write_text(json.dumps(kept))
+
+    def boom(*a, **k):
+        raise AssertionError("a kept point was measured again")
+
+    monkeypatch.setattr(scaling, "_train", boom)
+    monkeypatch.setattr("marl_irs.evaluation.timing.env_steps_per_s", boom)
+    assert scaling.run_point(point, full, tmp_path / "u1") == kept
+
+
+# ---------------------------------------------------------------- per-layout reward scale
+def test_layout_reward_scale_is_each_layouts_static_su_rate() -> None:
+    """``reward_scale_of="layout"``: each episode's scale is the mean R̄(k) of UAVs hovering at
+    that layout's SU positions (replayed here through a second simulator); partial resets
+    rescale only the environments reset; the default keeps the paper layout's constant."""
+    import dataclasses
+
+    from marl_irs.config import build_config
+    from marl_irs.geometry import TrainState
+    from marl_irs.scenario import Scenario, su_start_m
+    from marl_irs.sim import reward_scale
+
+    cfg = build_config(layout="random", reward_scale_of="layout", horizon=6, n_uav=2)
+    sim = Simulator(cfg, 3, seed=5, dtype=torch.float64)
+    trains = TrainState(
+        *(getattr(sim.trains, f.name).clone() for f in dataclasses.fields(TrainState))
+    )
+    su = su_start_m(cfg, sim.bs, sim.trains.vertices[:, 0])
+    replay = Simulator(cfg.replace(reward_scale_of="paper"), 3, seed=0, dtype=torch.float64)
+    replay.reset(scenario=Scenario(sim.bs.clone(), su, trains))
+    rates = []
+    for _ in range(cfg.horizon):
+        replay.step(torch.zeros(3, 2, 3, dtype=torch.float64))  # hover
+        rates.append(replay.min_rate_bps.clone())
+    want = torch.stack(rates).mean(0)
+    torch.testing.assert_close(sim.scale_bps, want, rtol=1e-9, atol=0)
+    assert float(want.max() / want.min()) > 2  # random layouts differ: one scale would not fit
+    before = sim.scale_bps.clone()
+    sim.reset(mask=torch.tensor([True, False, False]))
+    assert torch.equal(sim.scale_bps[1:], before[1:]) and sim.scale_bps[0] != before[0]
+    const = Simulator(cfg.replace(reward_scale_of="paper"), 3, seed=5, dtype=torch.float64)
+    assert torch.all(const.scale_bps == reward_scale(cfg))
+    with pytest.raises(ConfigError, match="reward_scale_of"):
+        build_config(reward_scale_of="episode")
