@@ -7,6 +7,7 @@ import json
 import logging
 import struct
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -121,7 +122,13 @@ def test_offline_wandb_run_dashboard(tmp_path: Path, monkeypatch, caplog) -> Non
     assert sum(f"wandb sync {offline}" in m and str(run_dir) in m for m in lines) == 2  # start, end
     assert any(m.startswith("done: paper=") and "heldout=" in m for m in lines)
 
-    records = wandb_records(next(offline.glob("*.wandb")))
+    # wandb's service process may still be flushing the offline file when the run has closed
+    # (seen once on a loaded machine): read it again until its run record is there
+    for _ in range(40):
+        records = wandb_records(next(offline.glob("*.wandb")))
+        if any(r.WhichOneof("record_type") == "run" for r in records):
+            break
+        time.sleep(0.25)
     (run,) = [r.run for r in records if r.WhichOneof("record_type") == "run"]
     assert run.display_name == "n_uav=2-seed=1" and run.job_type == "train"
     assert run.run_group.startswith("n_uav=2-")
