@@ -220,3 +220,39 @@ def test_layout_reward_scale_is_each_layouts_static_su_rate() -> None:
     assert torch.all(const.scale_bps == reward_scale(cfg))
     with pytest.raises(ConfigError, match="reward_scale_of"):
         build_config(reward_scale_of="episode")
+
+
+@pytest.mark.parametrize("n_uav", [1, 2])
+def test_greedy_reward_scale_is_each_layouts_greedy_rate(n_uav: int) -> None:
+    """``reward_scale_of="greedy"``: each episode's scale is the mean R̄(k) of the greedy
+    controller flown on that layout from its start (replayed through a second simulator whose
+    scores use the static-SU scale, as the greedy scale's rollout does), so greedy's rewards
+    average exactly 1 per slot; on the paper layout it is the constant, above the static SU's."""
+    import dataclasses
+
+    from marl_irs.config import build_config
+    from marl_irs.controllers import GreedyController
+    from marl_irs.geometry import TrainState
+    from marl_irs.scenario import Scenario
+    from marl_irs.sim import reward_scale
+
+    cfg = build_config(layout="random", reward_scale_of="greedy", horizon=6, n_uav=n_uav)
+    sim = Simulator(cfg, 3, seed=7, dtype=torch.float64)
+    trains = TrainState(
+        *(getattr(sim.trains, f.name).clone() for f in dataclasses.fields(TrainState))
+    )
+    replay = Simulator(cfg.replace(reward_scale_of="layout"), 3, seed=0, dtype=torch.float64)
+    replay.reset(scenario=Scenario(sim.bs.clone(), sim.uav.clone(), trains))
+    greedy = GreedyController(method="fast")
+    rates, rewards = [], []
+    for _ in range(cfg.horizon):
+        replay.step(greedy.act(replay))
+        rates.append(replay.min_rate_bps.clone())
+        rewards.append(replay.min_rate_bps / sim.scale_bps)
+    want = torch.stack(rates).mean(0)
+    torch.testing.assert_close(sim.scale_bps, want, rtol=1e-9, atol=0)
+    torch.testing.assert_close(torch.stack(rewards).mean(0), torch.ones(3, dtype=torch.float64))
+    paper = build_config(reward_scale_of="greedy", horizon=6, n_uav=n_uav)
+    const = Simulator(paper, 2, seed=1, dtype=torch.float64)
+    assert torch.all(const.scale_bps == reward_scale(paper))
+    assert reward_scale(paper) > reward_scale(paper.replace(reward_scale_of="paper"))

@@ -72,7 +72,8 @@ phase_update_s: null      # IRS phase refresh period within a slot [s], dividing
 reward: minrate           # minrate (normalised min rate + penalties) | paper (eq. 15)
 r0_bps: 0.0               # minimum rate R0 of C2 (open: 0)
 reward_scale_bps: null    # divides the rate in the reward; null = auto (static SU UAV, marl_irs.sim.reward_scale)
-reward_scale_of: paper    # auto scale of: paper (the paper layout's, every episode) | layout (each episode's own layout)
+reward_scale_of: paper    # auto scale of: paper (the paper layout's static SU, every episode) | layout (each episode's
+                          # own static SU) | greedy (each episode's own greedy-lookahead rate: ~1 per slot at greedy)
 episode_mode: trajectory  # trajectory: one step per slot, trains moving (the default) | hillclimb: Algorithm 1 as a hill-climb per slot, trains frozen at a drawn slot (needs reward: paper; docs/model.md)
 hillclimb_steps: 20       # hillclimb: T_max, steps per episode (truncation), in [1, horizon] (open: 20)
 observation: absolute     # absolute: area-frame positions in index order (the paper's) | relative: own frame, trains and other UAVs as tokens (set policies, network.arch=set)

@@ -32,6 +32,7 @@ from marl_irs.assignment.counts_np import class_counts_np
 from marl_irs.assignment.cpsat import solve_cpsat
 from marl_irs.assignment.heuristics import greedy_pick, local_search, realize_counts
 from marl_irs.assignment.multiclass import (
+    CPSAT_GAP_SHARES,
     MAX_CLASSES,
     class_bound_cpsat,
     class_counts_of,
@@ -99,9 +100,9 @@ def _class_stage(
         if lb >= ub * (1.0 - tol):
             info["class_status"] = "LP"
             break
-        bc, kc, st = class_bound_cpsat(
-            w, starts, k0, lb, ub, rel_gap, work, deadline - time.perf_counter(), seed
-        )
+        left_s = deadline - time.perf_counter()
+        share = CPSAT_GAP_SHARES[rnd]
+        bc, kc, st = class_bound_cpsat(w, starts, k0, lb, ub, rel_gap, work, left_s, seed, share)
         info["class_status"] = st
         info["class_bound"] = min(bc, info.get("class_bound", math.inf))
         ub = min(ub, bc)

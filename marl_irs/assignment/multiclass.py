@@ -27,6 +27,11 @@ from marl_irs.assignment.class_lp import lp_counts
 from marl_irs.assignment.classes import FAST_CLASS_RTOL
 from marl_irs.assignment.cpsat import deterministic_params
 
+#: CP-SAT stops the class model at this share of ``rel_gap`` in the class stage's first and
+#: second pass (the rest is left for the realisation's loss against the model): a loose first
+#: pass is ~2x faster where the realisation loses little (100 elements per UAV), the second
+#: pass, run only when the first left the gap open, keeps room for a larger loss
+CPSAT_GAP_SHARES = (0.8, 0.1)
 #: the class stage runs for at most this many classes
 MAX_CLASSES = 64
 #: integer scale of the class model: the warm-start objective maps to about this value
@@ -111,6 +116,7 @@ def class_bound_cpsat(
     work_limit: float,
     time_limit_s: float,
     seed: int | None,
+    gap_share: float = CPSAT_GAP_SHARES[-1],
 ) -> tuple[float, np.ndarray | None, str]:
     """The class model (module docstring) by CP-SAT, warm-started at the counts ``k0 [G, M]``
     whose tangents define it, on the weights capped at the known bound ``ub`` (which leaves
@@ -119,9 +125,10 @@ def class_bound_cpsat(
     the others, a UAV next to a train, from giving the tangents a large offset at ``k = 0``).
     Returns a valid upper bound on eq. 9's optimum for ``w``
     (``inf`` if CP-SAT proved nothing), CP-SAT's best counts ``[G, M]`` (or ``None``) and its
-    status. One worker, a fixed seed and a deterministic-time limit (``work_limit``, CP-SAT's
-    ``max_deterministic_time``): the same result on every machine unless ``time_limit_s``
-    (wall clock, ``inf`` for none) stops it first."""
+    status. CP-SAT stops at ``gap_share * rel_gap``. One worker, a fixed seed and a
+    deterministic-time limit (``work_limit``, CP-SAT's ``max_deterministic_time``): the same
+    result on every machine unless ``time_limit_s`` (wall clock, ``inf`` for none) stops it
+    first."""
     from ortools.sat.python import cp_model
 
     g, m = k0.shape
@@ -150,7 +157,8 @@ def class_bound_cpsat(
         )
     model.maximize(z)
     solver = cp_model.CpSolver()
-    deterministic_params(solver.parameters, work_limit, time_limit_s, max(0.1 * rel_gap, 0.0), seed)
+    share = gap_share * rel_gap
+    deterministic_params(solver.parameters, work_limit, time_limit_s, max(share, 0.0), seed)
     st = solver.solve(model)
     name = solver.status_name(st)
     if st not in (cp_model.OPTIMAL, cp_model.FEASIBLE):

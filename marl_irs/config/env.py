@@ -119,7 +119,9 @@ class EnvConfig:
         reward_scale_of: with ``reward_scale_bps=None``: ``"paper"`` (the paper layout's static
             SU rate for every episode, default) or ``"layout"`` (each episode's own: the mean
             R̄ of a static SU UAV over that episode's layout, :func:`marl_irs.sim.layout_scale`;
-            random layouts' rates differ by orders of magnitude).
+            random layouts' rates differ by orders of magnitude) or ``"greedy"`` (each
+            episode's own greedy-lookahead mean R̄, :func:`marl_irs.sim.greedy_scale`: rewards
+            near 1 per slot at greedy's level on every layout; one greedy rollout per reset).
         episode_mode: ``"trajectory"`` (default) or ``"hillclimb"``: trains frozen at a slot drawn
             per episode, ``reward="paper"`` (:mod:`marl_irs.sim.hillclimb`, docs/model.md).
         hillclimb_steps: ``T_max``, steps per hill-climb episode, ``<= horizon`` (open: 20).
@@ -213,7 +215,9 @@ class EnvConfig:
         check_choice(f"{prefix}.reward", self.reward, REWARDS)
         num_field(self, prefix, "r0_bps", lo=0.0, hi=1e15)
         opt_num_field(self, prefix, "reward_scale_bps", lo=0.0, hi=1e15, lo_open=True)
-        check_choice(f"{prefix}.reward_scale_of", self.reward_scale_of, ("paper", "layout"))
+        check_choice(
+            f"{prefix}.reward_scale_of", self.reward_scale_of, ("paper", "layout", "greedy")
+        )
         check_choice(f"{prefix}.episode_mode", self.episode_mode, EPISODE_MODES)
         num_field(self, prefix, "hillclimb_steps", lo=1, hi=100000, integer=True)
         if self.episode_mode == "hillclimb":

@@ -9,16 +9,12 @@
 
 from __future__ import annotations
 
-import itertools
-import math
-
 import torch
 from torch import Tensor
 
 from marl_irs.controllers.base import Controller
-from marl_irs.geometry import move_uavs, pairwise_distance
 from marl_irs.scenario import su_start_m
-from marl_irs.sim import Simulator, slot_rates
+from marl_irs.sim import Simulator, greedy_moves
 
 __all__ = ["GreedyController", "RandomController", "StaticController", "su_positions"]
 
@@ -72,17 +68,12 @@ class RandomController(Controller):
 # ----------------------------------------------------------------------------------------
 # greedy one-step lookahead
 # ----------------------------------------------------------------------------------------
-def _directions(dtype: torch.dtype, device) -> Tensor:
-    """27 actions ``{-1, 0, 1}^3`` (hover first)."""
-    d = [(0, 0, 0)] + [v for v in itertools.product((-1, 0, 1), repeat=3) if v != (0, 0, 0)]
-    return torch.tensor(d, dtype=dtype, device=device)
-
-
 class GreedyController(Controller):
-    """One-step lookahead: per UAV (in index order, the previous UAVs' choices fixed, the later
-    ones hovering), the action among ``{-1, 0, 1}^3`` (norm-clipped to ``v_max dt``) that
-    maximises the next slot's reward ``R̄(k+1)/scale - penalties`` under the known schedule,
-    with the simulator's assignment method. Ties go to hovering / the first candidate."""
+    """One-step lookahead (:func:`marl_irs.sim.greedy_moves`): per UAV (in index order, the
+    previous UAVs' choices fixed, the later ones hovering), the action among ``{-1, 0, 1}^3``
+    (norm-clipped to ``v_max dt``) that maximises the next slot's reward
+    ``R̄(k+1)/scale - penalties`` under the known schedule, with the simulator's assignment
+    method (``method`` overrides it). Ties go to hovering / the first candidate."""
 
     name = "greedy"
 
@@ -90,32 +81,5 @@ class GreedyController(Controller):
         self.method = method
 
     def act(self, sim: Simulator) -> Tensor:
-        cfg, ucfg = sim.cfg, sim.cfg.uav
-        cand = _directions(sim.dtype, sim.device)  # [A, 3]
-        a_n = cand.shape[0]
-        b, u = sim.batch_size, sim.n_uav
-        s_next_m = sim.trains.advanced(cfg.dt_s).s_m
-        tpos_m, _ = sim.train_positions(s_next_m)  # [B, M, 3]
-        bs_m = sim.bs.unsqueeze(1).expand(b, a_n, 3)
-        tpos_m = tpos_m.unsqueeze(1).expand(b, a_n, *tpos_m.shape[1:])
-        chosen = torch.zeros(b, u, 3, dtype=sim.dtype, device=sim.device)
-        method = self.method or cfg.assignment
-        for k in range(u):
-            act = chosen.unsqueeze(1).expand(b, a_n, u, 3).clone()
-            act[:, :, k] = cand
-            new_m, _, left = move_uavs(
-                sim.uav.unsqueeze(1), act, ucfg.v_max_mps, cfg.dt_s, ucfg.l_min_m, ucfg.l_max_m
-            )
-            rates_bps, _ = slot_rates(cfg, bs_m, new_m, tpos_m, method=method, seed=0)
-            score = rates_bps.amin(-1) / sim.scale_bps.unsqueeze(1) - ucfg.band_penalty * left.sum(
-                -1
-            )
-            if u > 1 and ucfg.separation != "none":
-                viol = (pairwise_distance(new_m) < ucfg.min_separation_m).sum((-1, -2)) // 2
-                if ucfg.separation == "penalty":
-                    score = score - ucfg.separation_penalty * viol
-                else:
-                    score = torch.where(viol > 0, torch.full_like(score, -math.inf), score)
-            best = score.argmax(-1)  # [B]
-            chosen[:, k] = cand[best]
-        return chosen
+        tpos_m, _ = sim.train_positions(sim.trains.advanced(sim.cfg.dt_s).s_m)  # [B, M, 3]
+        return greedy_moves(sim.cfg, sim.bs, sim.uav, tpos_m, sim.scale_bps, self.method)[0]

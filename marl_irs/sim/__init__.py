@@ -4,13 +4,13 @@ kernels of one environment (:mod:`~marl_irs.sim.single`) and the batched
 :class:`~marl_irs.sim.core.Simulator` (:mod:`~marl_irs.sim.core`)."""
 
 from marl_irs.sim.core import EXECUTORS, Simulator
+from marl_irs.sim.lookahead import greedy_moves, greedy_scale
 from marl_irs.sim.rules import StepArrays, StepOutput, count_violations, hard_separation
+from marl_irs.sim.scales import layout_scale, reward_scale
 from marl_irs.sim.slot import (
     assign,
     channel_weights,
     elements_per_train,
-    layout_scale,
-    reward_scale,
     slot_rates,
     slot_rates_and_counts,
     static_mean_rate,
@@ -25,6 +25,8 @@ __all__ = [
     "channel_weights",
     "count_violations",
     "elements_per_train",
+    "greedy_moves",
+    "greedy_scale",
     "hard_separation",
     "layout_scale",
     "reward_scale",

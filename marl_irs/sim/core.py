@@ -57,11 +57,11 @@ from marl_irs.sim.rules import (
     reward_and_flags,
     shared_parts,
 )
+from marl_irs.sim.scales import reward_scale
 from marl_irs.sim.single import SingleEnvKernels, single_env_unsupported
 from marl_irs.sim.slot import (
     elements_per_train,
     paper_template,
-    reward_scale,
     slot_averaged,
     slot_rates_and_counts,
 )

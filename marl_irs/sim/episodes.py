@@ -23,7 +23,7 @@ from marl_irs.sim.hillclimb import (
     reset_slots,
     train_step_s,
 )
-from marl_irs.sim.slot import layout_scale
+from marl_irs.sim.scales import layout_scale
 
 __all__ = ["EpisodeStarts", "check_seed", "episode_steps"]
 
@@ -136,11 +136,12 @@ class EpisodeStarts:
         return self.observation()
 
     def _layout_scales(self, sc: Scenario) -> Tensor | None:
-        """``[n]`` reward scales of the layouts being reset with ``reward_scale_of = "layout"``
-        (:func:`marl_irs.sim.layout_scale`; the paper layout's equals the constant one), else
+        """``[n]`` reward scales of the layouts being reset with ``reward_scale_of`` =
+        ``"layout"`` or ``"greedy"`` (:func:`marl_irs.sim.layout_scale`; the paper layout's
+        equals the constant one), else
         ``None`` (the constant ``reward_scale_bps`` of every episode)."""
         cfg = self.cfg
-        if cfg.reward_scale_of != "layout" or cfg.reward_scale_bps is not None:
+        if cfg.reward_scale_of == "paper" or cfg.reward_scale_bps is not None:
             return None
         if cfg.layout == "paper":
             return None

@@ -1,7 +1,7 @@
 """One slot's physics for a batch: channel -> assignment -> rates (DESIGN.md §1, steps 3-5).
 
 The single code path from positions to train rates that the simulator, the controllers and the
-evaluation all call; :func:`reward_scale` normalises the rewards with it.
+evaluation all call; :mod:`marl_irs.sim.scales` normalises the rewards with it.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from marl_irs.channel import (
 )
 from marl_irs.config import EnvConfig
 from marl_irs.geometry import TrainState
-from marl_irs.scenario import Scenario, paper_scenario, su_start_m
+from marl_irs.scenario import Scenario, paper_scenario
 
 __all__ = [
     "assign",
@@ -35,9 +35,7 @@ __all__ = [
     "fast_product_slot",
     "incoherent_slot",
     "incoherent_uavs",
-    "layout_scale",
     "paper_template",
-    "reward_scale",
     "static_mean_rate",
     "slot_averaged",
     "slot_rates",
@@ -258,32 +256,6 @@ def static_mean_rate(
         rates, _ = slot_rates(cfg, bs_m[r], uav_m[r], pos, method="fast")
         total.index_add_(0, r, rates.amin(-1).double())
     return (total / h).clamp_min(floor * cfg.channel.bandwidth_hz)
-
-
-@functools.lru_cache(maxsize=64)
-def reward_scale(cfg: EnvConfig) -> float:
-    """The rate (bit/s) that normalises R̄ in the rewards.
-
-    ``cfg.reward_scale_bps`` if set; else the mean R̄(k), k = 1..horizon, of the static SU UAV
-    (the default start of the paper layout) on this config's paper layout with the ``fast``
-    assignment, floored at ``1e-9 * bandwidth`` (so it is never 0). Computed once per config.
-    With ``cfg.reward_scale_of = "layout"`` the episodes use :func:`layout_scale` instead.
-    """
-    if cfg.reward_scale_bps is not None:
-        return float(cfg.reward_scale_bps)
-    c = dataclasses.replace(cfg, layout="paper", uav=dataclasses.replace(cfg.uav, start_m=None))
-    sc = paper_template(c, torch.float64, "cpu")
-    return float(static_mean_rate(c, sc.bs_m, sc.uav_start_m, sc.trains)[0])
-
-
-def layout_scale(cfg: EnvConfig, sc: Scenario) -> Tensor:
-    """``[B]`` reward scales of the layouts of ``sc`` (``reward_scale_of = "layout"``): per
-    layout, the mean R̄(k) of static UAVs at its SU positions
-    (:func:`marl_irs.scenario.su_start_m`) over its episode (:func:`static_mean_rate`), so that
-    every episode's rewards are O(1) whatever its geometry. Floored at ``1e-12 * bandwidth``
-    (random layouts' static rates span 1e-4 to 1 bit/s at table 1's radio)."""
-    su_m = su_start_m(cfg, sc.bs_m, sc.trains.vertices[:, 0])
-    return static_mean_rate(cfg, sc.bs_m, su_m, sc.trains, floor=1e-12)
 
 
 def slot_averaged(
