@@ -256,3 +256,40 @@ def test_greedy_reward_scale_is_each_layouts_greedy_rate(n_uav: int) -> None:
     const = Simulator(paper, 2, seed=1, dtype=torch.float64)
     assert torch.all(const.scale_bps == reward_scale(paper))
     assert reward_scale(paper) > reward_scale(paper.replace(reward_scale_of="paper"))
+
+
+def test_tiny_training_on_random_layouts_beats_the_random_policy_on_heldout(
+    tmp_path: Path,
+) -> None:
+    """Issue 14: a tiny budget (12,800 env-steps, 64-unit networks) on random layouts, with the
+    relative observation and the greedy reward scale, already flies 20-slot episodes of six
+    held-out layouts (never trained on) well above the random policy (measured: ~10x)."""
+    with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
+        raw = compose(
+            "sac",
+            overrides=[
+                "preset=quick",
+                "logger=none",
+                "env=random",
+                "env.reward_scale_of=greedy",
+                "env.observation=relative",
+                "env.num_envs=16",
+                "env.horizon=20",
+                "collector.total_frames=12800",
+                "collector.init_random_frames=1280",
+                "buffer.capacity=20000",
+                "network.hidden=64",
+                "optim.batch_size=128",
+                "optim.updates_per_frame=0.25",
+                "optim.reward_scale=1.0",
+                "eval.every_batches=0",
+                "eval.random_scenarios=6",
+                "eval.assignment=fast",
+                "eval.figure=false",
+                "checkpoint.every_batches=0",
+            ],
+        )
+    ev = train_composed(raw, tmp_path / "run")["eval"]
+    learned = ev["eval/heldout/policy/sum_min_rate_bps"]
+    rand = ev["eval/heldout/random/sum_min_rate_bps"]
+    assert learned > 3.0 * rand, (learned, rand)
