@@ -47,8 +47,11 @@ def greedy_moves(
     cand = greedy_directions(uav_m.dtype, uav_m.device)  # [A, 3]
     a_n = cand.shape[0]
     b, u = uav_m.shape[0], uav_m.shape[1]
-    bs = bs_m.unsqueeze(1).expand(b, a_n, 3)
+    # candidates flattened into the batch ([B * A, ...]): the batched slot's fast paths take
+    # one batch dimension (sim.slot.fast_product_slot), ~3x faster than [B, A] broadcasts
+    bs = bs_m.unsqueeze(1).expand(b, a_n, 3).reshape(b * a_n, 3)
     tpos = tpos_next_m.unsqueeze(1).expand(b, a_n, *tpos_next_m.shape[1:])
+    tpos = tpos.reshape(b * a_n, *tpos_next_m.shape[1:])
     chosen = torch.zeros(b, u, 3, dtype=uav_m.dtype, device=uav_m.device)
     method = method or cfg.assignment
     rows = torch.arange(b, device=uav_m.device)
@@ -59,7 +62,8 @@ def greedy_moves(
         new_m, _, left = move_uavs(
             uav_m.unsqueeze(1), act, ucfg.v_max_mps, cfg.dt_s, ucfg.l_min_m, ucfg.l_max_m
         )
-        rates_bps, _ = slot_rates(cfg, bs, new_m, tpos, method=method, seed=0)  # [B, A, M]
+        flat_m = new_m.reshape(b * a_n, u, 3)
+        rates_bps = slot_rates(cfg, bs, flat_m, tpos, method=method, seed=0)[0].reshape(b, a_n, -1)
         score = rates_bps.amin(-1) / scale_bps.unsqueeze(1) - ucfg.band_penalty * left.sum(-1)
         if u > 1 and ucfg.separation != "none":
             viol = (pairwise_distance(new_m) < ucfg.min_separation_m).sum((-1, -2)) // 2
