@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import logging
 import shlex
-import subprocess
 import sys
 from pathlib import Path
 
@@ -30,16 +29,9 @@ QUICK_GRID = {"xy_step_m": 110.0, "z_step_m": 100.0}
 
 def commit_note() -> str:
     """``commit: working tree at <rev> (+ uncommitted changes)``."""
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True
-        ).stdout.strip()
-    except OSError:
-        return "commit: unknown"
-    return f"commit: working tree at {rev}" + (" + uncommitted changes" if dirty else "")
+    from marl_irs.evaluation.machine import code_commit
+
+    return f"commit: working tree at {code_commit()}"
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -39,7 +39,8 @@ def main(cfg: DictConfig) -> dict:
     hc = HydraConfig.get()
     if opts.get("aggregate"):
         command = " ".join(["python eval/scaling.py", *hc.overrides.task])
-        res = aggregate(opts["aggregate"], command, publish=bool(opts.get("publish")))
+        block = str(opts.get("publish_block", "scaling"))
+        res = aggregate(opts["aggregate"], command, bool(opts.get("publish")), block)
         log.info("aggregated %d points: %s", len(res["rows"]), res["figure"])
         return {"figure": res["figure"]}
     out = Path(hc.runtime.output_dir)

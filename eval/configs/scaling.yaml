@@ -34,7 +34,8 @@ eval:
   exact_work_limit: null  # exact: deterministic work budget per instance (CP-SAT deterministic s); null = the solver default
 
 aggregate: null           # a sweep directory: aggregate its point.json files and exit
-publish: false            # aggregation: copy the figure to docs/figures/scaling_*.png and the table into docs/results.md
+publish: false            # aggregation: copy the figure to docs/figures/<publish_block>_study.png and the table into docs/results.md
+publish_block: scaling    # the docs/results.md block (and figure name) of this study; presets learn / elements: their own
 
 hydra:
   sweeper:

@@ -206,10 +206,9 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
     size of ``opts["sizes"]`` on the held-out set, write ``generalise.json`` and
     ``results_generalise.md`` into ``out`` (and ``docs/`` with ``publish``)."""
     import json
-    import subprocess
     import time
 
-    from marl_irs.evaluation.machine import ROOT, machine_info
+    from marl_irs.evaluation.machine import ROOT, code_commit, machine_info
     from marl_irs.evaluation.runs import policy_runs, training_info
 
     t0 = time.perf_counter()
@@ -218,12 +217,7 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
     run_dirs, _ = policy_runs(opts, out, threads)
     rows = evaluate_runs(run_dirs, opts.get("sizes"), opts["heldout"])
     table = aggregate(rows)
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
-        ).stdout.strip()
-    except OSError:  # pragma: no cover - no git
-        rev = "unknown"
+    rev = code_commit()
     mi = machine_info()
     header = (
         "# Generalisation: held-out layouts, each scored against its own reference\n\n"

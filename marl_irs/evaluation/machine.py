@@ -1,17 +1,33 @@
-"""Where the evaluation runs: the checkout (:data:`ROOT`) and the machine (:func:`machine_info`,
-for the headers of the reports)."""
+"""Where the evaluation runs: the checkout (:data:`ROOT`), its commit (:func:`code_commit`) and
+the machine (:func:`machine_info`, for the headers of the reports)."""
 
 from __future__ import annotations
 
 import datetime as _dt
 import os
 import platform
+import subprocess
 from pathlib import Path
 
 import torch
 
 #: the checkout: configs/, docs/, outputs/
 ROOT = Path(__file__).resolve().parents[2]
+
+
+def code_commit() -> str:
+    """The checkout's commit for a report: ``<short rev>``, with ``+ uncommitted changes`` when
+    tracked or unignored files differ from it (``unknown`` without git)."""
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+    except OSError:  # pragma: no cover - no git
+        return "unknown"
+    return (rev or "unknown") + (" + uncommitted changes" if dirty else "")
 
 
 def machine_info() -> dict:

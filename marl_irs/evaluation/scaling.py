@@ -160,7 +160,10 @@ def run_point(point: Mapping, opts: Mapping, out: Path) -> dict:
     limits = exact_limits_of(ev)
     cfg = point_config(point["n_uav"], point["n_train"], point["side"]).replace(**limits)
     t_all = time.perf_counter()
+    from marl_irs.evaluation.machine import code_commit
+
     res: dict[str, Any] = {
+        "commit": code_commit(),  # the code this point was measured with
         "n_uav": cfg.n_uav,
         "n_train": cfg.n_train,
         "side": int(point["side"]),

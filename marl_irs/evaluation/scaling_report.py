@@ -88,11 +88,14 @@ def aggregate(
     sweep_dir: str | Path,
     command: str = "",
     publish: bool = False,
-    prefix: str = "scaling_",
+    block: str = "scaling",
     wandb: bool = True,
 ) -> dict:
     """Collect every ``point.json`` under ``sweep_dir``: ``scaling.json``, ``scaling.md``, the
-    figure and ``marl_eval.json``; with ``publish`` also docs/figures/ and docs/results.md."""
+    figure and ``marl_eval.json``; with ``publish`` also the figure as
+    ``docs/figures/<block>_study.png`` and the table as the block ``block`` of docs/results.md
+    (one block per study: the ``learn`` preset's is ``scaling_learn``)."""
+    prefix = f"{block}_"
     from marl_irs.evaluation import figures as F
     from marl_irs.evaluation.docs import update_block
     from marl_irs.evaluation.report import log_wandb, marl_eval_json
@@ -113,7 +116,9 @@ def aggregate(
             + f" on {info['date']}; machine: {info['cpu']}, "
             f"{info['cores']} cores, {info['torch_threads']} torch thread(s), "
             f"torch {info['torch']}; "
-            f"{len(rows)} points, {total_s / 60:.1f} min of job time in all.",
+            f"{len(rows)} points, {total_s / 60:.1f} min of job time in all; code: "
+            + ", ".join(sorted({str(r.get("commit", "not recorded")) for r in rows}))
+            + ".",
             "",
             f"![scaling](figures/{fig.name})",
             "",
@@ -190,7 +195,7 @@ def aggregate(
         shutil.copy2(fig, dst / f"{prefix}study.png")
         update_block(
             ROOT / "docs" / "results.md",
-            "scaling",
+            block,
             md.replace(f"figures/{fig.name}", f"figures/{prefix}study.png"),
         )
     return {"rows": rows, "figure": str(fig), "markdown": md}
@@ -211,6 +216,7 @@ class AggregateCallback(Callback):  # type: ignore[misc]
         overrides = list(config.hydra.overrides.task)
         command = " ".join(["python eval/scaling.py -m", *overrides])
         try:
-            aggregate(sweep, command, publish=bool(config.get("publish", False)))
+            publish = bool(config.get("publish", False))
+            aggregate(sweep, command, publish, str(config.get("publish_block", "scaling")))
         except Exception as e:  # noqa: BLE001 - a failed aggregation must not hide the jobs' results
             log.error("scaling aggregation failed: %s", e)

@@ -15,3 +15,4 @@ hydra:
       point.n_uav: 1,4
       point.n_train: 4
       point.side: 6,10,20
+publish_block: scaling_elements  # aggregate=<sweep> publish=true: the scaling_elements block of docs/results.md

@@ -18,3 +18,4 @@ hydra:
       point.n_uav: 1,2,4
       point.n_train: 4,8
       point.side: 10
+publish_block: scaling_learn  # aggregate=<sweep> publish=true: the scaling_learn block of docs/results.md
