@@ -17,7 +17,7 @@ import torch
 from torch import Tensor
 
 from marl_irs.config import EnvConfig
-from marl_irs.geometry import TrainState, move_uavs, pairwise_distance
+from marl_irs.geometry import move_uavs, pairwise_distance
 from marl_irs.scenario import Scenario, su_start_m
 from marl_irs.sim.slot import slot_rates, static_mean_rate
 
@@ -90,10 +90,7 @@ def greedy_mean_rate(
     ucfg = cfg.uav
     total = torch.zeros(b, dtype=torch.float64, device=sc.bs_m.device)
     for k in range(1, h + 1):
-        t = TrainState(
-            tr.vertices, tr.cum_len, tr.track_of, tr.s_m + tr.v_mps * (k * cfg.dt_s), tr.v_mps
-        )
-        tpos, _ = t.positions()
+        tpos, _ = tr.advanced(k * cfg.dt_s).positions()
         act, rates = greedy_moves(cfg, sc.bs_m, uav, tpos, scale_bps, method="fast")
         uav, _, _ = move_uavs(uav, act, ucfg.v_max_mps, cfg.dt_s, ucfg.l_min_m, ucfg.l_max_m)
         total += rates.amin(-1).double()
