@@ -4,9 +4,9 @@ kernels of one environment (:mod:`~marl_irs.sim.single`) and the batched
 :class:`~marl_irs.sim.core.Simulator` (:mod:`~marl_irs.sim.core`)."""
 
 from marl_irs.sim.core import EXECUTORS, Simulator
-from marl_irs.sim.lookahead import greedy_moves, greedy_scale
+from marl_irs.sim.lookahead import greedy_moves
 from marl_irs.sim.rules import StepArrays, StepOutput, count_violations, hard_separation
-from marl_irs.sim.scales import layout_scale, reward_scale
+from marl_irs.sim.scales import greedy_scale, layout_scale, reward_scale
 from marl_irs.sim.slot import (
     assign,
     channel_weights,

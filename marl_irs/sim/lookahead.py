@@ -18,10 +18,10 @@ from torch import Tensor
 
 from marl_irs.config import EnvConfig
 from marl_irs.geometry import move_uavs, pairwise_distance
-from marl_irs.scenario import Scenario, su_start_m
-from marl_irs.sim.slot import slot_rates, static_mean_rate
+from marl_irs.scenario import Scenario
+from marl_irs.sim.slot import slot_rates
 
-__all__ = ["greedy_directions", "greedy_mean_rate", "greedy_moves", "greedy_scale"]
+__all__ = ["greedy_directions", "greedy_mean_rate", "greedy_moves"]
 
 
 def greedy_directions(dtype: torch.dtype, device: torch.device | str) -> Tensor:
@@ -95,15 +95,3 @@ def greedy_mean_rate(
         uav, _, _ = move_uavs(uav, act, ucfg.v_max_mps, cfg.dt_s, ucfg.l_min_m, ucfg.l_max_m)
         total += rates.amin(-1).double()
     return (total / h).clamp_min(floor * cfg.channel.bandwidth_hz)
-
-
-def greedy_scale(cfg: EnvConfig, sc: Scenario) -> Tensor:
-    """``[B]`` reward scales of ``reward_scale_of = "greedy"``: per layout of ``sc``, the mean
-    R̄ of the greedy lookahead over the episode (:func:`greedy_mean_rate`, scored with the
-    layout's static-SU scale of :func:`marl_irs.sim.layout_scale`), so that a layout's rewards
-    are about 1 per slot at greedy's level whatever its geometry: random layouts' greedy-over-
-    static ratios span 1.5 to 2,500 (docs/results_generalise.md), which the static scale leaves
-    in the rewards."""
-    su_m = su_start_m(cfg, sc.bs_m, sc.trains.vertices[:, 0])
-    static = static_mean_rate(cfg, sc.bs_m, su_m, sc.trains, floor=1e-12)
-    return greedy_mean_rate(cfg, sc, static.to(sc.bs_m.dtype))
