@@ -210,8 +210,11 @@ def sample_scenarios(
     """Random layouts: per scenario a BS uniform in ``area_m``; a double-track line through a
     random point of the area's central half, straight or (probability 1/2) a circular arc of
     radius 1.5–6 km, at a uniform heading, 6 km long; trains alternate between its two tracks
-    in opposite directions, placed so that their paths cross the area during the episode; UAVs
-    start uniformly in the area at uniform altitudes in the band.
+    in opposite directions, placed so that their paths cross the area during the episode (each
+    passes the track's centre, +-600 m, at a uniform time; with ``cfg.train.random_schedule =
+    "mixed"`` half of the layouts instead have all trains pass it at one common time, uniform in
+    the episode's central 80 %: the trains meet, as in the paper layout); UAVs start uniformly in
+    the area at uniform altitudes in the band.
 
     All randomness comes from ``generator`` (CPU), so a seed fixes the batch.
     """
@@ -261,9 +264,8 @@ def sample_scenarios(
     mid_s = cl[:, :, -1].gather(1, track_of) / 2.0  # [B, M]
     travel = cfg.train.speed_mps * cfg.dt_s * cfg.horizon
     # trains are at the centre of the track at a uniform time in the episode, +-600 m
-    cross_time = u(batch, m) * travel
-    s0 = mid_s - direction * cross_time + 1200.0 * (u(batch, m) - 0.5)
-    trains = TrainState(verts, cl, track_of, s0, direction * cfg.train.speed_mps)
+    cross_m = u(batch, m) * travel
+    jitter_m = 1200.0 * (u(batch, m) - 0.5)
     lo, hi = cfg.uav.l_min_m, cfg.uav.l_max_m
     uav = torch.stack(
         [
@@ -273,6 +275,12 @@ def sample_scenarios(
         ],
         -1,
     )
+    if cfg.train.random_schedule == "mixed":  # drawn last: the other draws match "uniform"
+        meet = u(batch) < 0.5
+        common_m = (0.1 + 0.8 * u(batch)) * travel
+        cross_m = torch.where(meet[:, None], common_m[:, None].expand(-1, m), cross_m)
+    s0 = mid_s - direction * cross_m + jitter_m
+    trains = TrainState(verts, cl, track_of, s0, direction * cfg.train.speed_mps)
     return scenario_to(Scenario(bs, uav, trains), dtype, device)
 
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from marl_irs.channel import ChannelParams
-from marl_irs.config import EnvConfig, RailwayConfig, TrackConfig, UAVConfig
+from marl_irs.config import ConfigError, EnvConfig, RailwayConfig, TrackConfig, UAVConfig
 from marl_irs.geometry import (
     TrainState,
     arc_track,
@@ -312,3 +312,32 @@ def test_random_tracks_are_6km_double_tracks_and_trains_cross_the_area():
     assert (mid[:, 0] >= x0 + 0.25 * (x1 - x0) - 1e-6).all() and (
         mid[:, 0] <= x0 + 0.75 * (x1 - x0) + 1e-6
     ).all()
+
+
+def test_mixed_schedule_makes_half_the_random_layouts_meet_and_keeps_the_rest():
+    """``train.random_schedule = mixed``: the same BS, tracks and UAV starts as ``uniform`` for
+    one seed; about half the layouts keep uniform's train positions, in the others every train
+    passes the track's centre at one common time (within the +-600 m jitter), in the episode's
+    central 80 %."""
+    import dataclasses
+
+    base = EnvConfig(layout="random")
+    mixed = base.replace(train=dataclasses.replace(base.train, random_schedule="mixed"))
+    a = sample_scenarios(base, 400, torch.Generator().manual_seed(5), dtype=F64)
+    b = sample_scenarios(mixed, 400, torch.Generator().manual_seed(5), dtype=F64)
+    for x, y in ((a.bs_m, b.bs_m), (a.uav_start_m, b.uav_start_m)):
+        torch.testing.assert_close(x, y, rtol=0, atol=0)
+    torch.testing.assert_close(a.trains.vertices, b.trains.vertices, rtol=0, atol=0)
+    same = (a.trains.s_m == b.trains.s_m).all(-1)
+    assert 0.4 < same.float().mean().item() < 0.6
+    # time (in m of travel) at which each train passes its track's centre, up to the jitter
+    mid_s = b.trains.cum_len[:, :, -1].gather(1, b.trains.track_of) / 2.0
+    cross_m = (mid_s - b.trains.s_m) * torch.sign(b.trains.v_mps)
+    spread_m = cross_m.max(-1).values - cross_m.min(-1).values
+    travel_m = base.train.speed_mps * base.dt_s * base.horizon
+    assert (spread_m[~same] <= 1200.0 + 1e-6).all()
+    assert (spread_m[same] > 1200.0).float().mean().item() > 0.5  # uniform times spread out
+    centre_m = cross_m[~same].mean(-1)
+    assert (centre_m > 0.1 * travel_m - 600.0).all() and (centre_m < 0.9 * travel_m + 600.0).all()
+    with pytest.raises(ConfigError, match=r"train\.random_schedule = 'meet' is not allowed"):
+        EnvConfig(train=RailwayConfig(random_schedule="meet"))

@@ -37,6 +37,7 @@ train:
   track: null             # track index per train; null = alternate tracks 0, 1
   start_s_m: null         # start arc length per train; null = default schedule (docs/model.md)
   direction: null         # +1 / -1 per train; null = +1 on even tracks, -1 on odd ones
+  random_schedule: uniform # random layouts: uniform (own crossing time per train) | mixed (half the layouts: trains meet)
 
 channel:
   nx: 10                  # elements along x per UAV (paper 10)

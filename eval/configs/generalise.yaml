@@ -20,6 +20,7 @@ heldout:
   scenario_seed: 4242   # their seed: never a training seed (train/sac.py refuses seed == eval.scenario_seed)
   assignment: exact     # evaluation assignment: exact (CP-SAT, certified within rel_gap) | fast
   rel_gap: 1.0e-3       # exact: certified relative gap
+  random_schedule: null # train timings of the held-out layouts: null = the training's | uniform | mixed (half meet)
   work_limit: null      # exact: deterministic work budget per slot instance (null = solver default); uncertified slots are counted
 
 publish: false          # also write docs/<report>

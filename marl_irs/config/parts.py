@@ -187,6 +187,10 @@ class UAVConfig:
             store(self, "start_m", plain)
 
 
+#: train timings of random layouts (:attr:`RailwayConfig.random_schedule`)
+RANDOM_SCHEDULES = ("uniform", "mixed")
+
+
 @dataclass(frozen=True)
 class RailwayConfig:
     """Train schedule of the fixed (paper) layout.
@@ -199,16 +203,24 @@ class RailwayConfig:
             meeting at the BS's x at slot ~15.
         direction: +1 (towards the track's end) or -1 per train; ``None`` = +1 on even tracks,
             -1 on odd ones.
+        random_schedule: how random layouts (``layout: random``) time the trains:
+            ``uniform`` = each train passes the track's centre at its own uniform time in the
+            episode; ``mixed`` = per layout with probability 1/2 that, else the trains meet:
+            all pass the centre (+-600 m) at one common time in the episode's central 80 %
+            (as the paper layout's trains, which meet at the BS's x at slot ~15).
+            :func:`marl_irs.scenario.sample_scenarios`.
     """
 
     speed_mps: float = 100.0
     track: tuple[int, ...] | None = None
     start_s_m: tuple[float, ...] | None = None
     direction: tuple[int, ...] | None = None
+    random_schedule: str = "uniform"
 
     def validate(self, prefix: str, n_train: int, n_tracks: int) -> None:
         """Raise :class:`ConfigError` naming the first bad field."""
         num_field(self, prefix, "speed_mps", lo=0.0, hi=1000.0)
+        check_choice(f"{prefix}.random_schedule", self.random_schedule, RANDOM_SCHEDULES)
         for name in ("track", "start_s_m", "direction"):
             val = seq_field(self, prefix, name)
             if val is not None and len(val) != n_train:

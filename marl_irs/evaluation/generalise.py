@@ -38,8 +38,12 @@ __all__ = ["aggregate", "evaluate_runs", "generalise_report", "size_config"]
 def size_config(cfg: Any, n_uav: int, n_train: int, ev: Mapping) -> Any:
     """The evaluation :class:`~marl_irs.training.config.TrainConfig` of a trained run's config
     ``cfg`` at another size ``n_uav x n_train``: random layouts, UAV starts and train schedules
-    left to the layout sampler, and the held-out set and assignment of ``ev``."""
+    left to the layout sampler, and the held-out set and assignment of ``ev`` (with
+    ``ev["random_schedule"]``, when not None, the held-out layouts' train timings)."""
     env = cfg.env
+    schedule = ev.get("random_schedule")
+    if schedule is not None:  # the held-out set's train timings, whatever the training's were
+        env = env.replace(train=dataclasses.replace(env.train, random_schedule=str(schedule)))
     if (n_uav, n_train) != (env.n_uav, env.n_train):
         uav = dataclasses.replace(env.uav, start_m=None)
         train = dataclasses.replace(env.train, track=None, start_s_m=None, direction=None)
