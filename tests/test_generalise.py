@@ -85,6 +85,38 @@ def test_evaluator_scores_each_layout_against_its_reference() -> None:
     assert table["static"] == pytest.approx(static["random"].objective.tolist())
 
 
+def test_baseline_cache_replays_the_reference_without_planning_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The greedy and reference rollouts come back from the cache bit for bit (and with their
+    uncertified counts) without the reference planner running; another config or other code
+    is another entry."""
+    from marl_irs.training import baseline_cache, evaluation
+
+    cfg = train_config_from_dict(_tiny(reference=True, assignment="fast"))
+    first = Evaluator(cfg, tmp_path)
+    assert len(list(tmp_path.glob("*.npz"))) == 1
+
+    def no_planning():
+        raise AssertionError("the reference was planned again")
+
+    monkeypatch.setattr(evaluation, "reference_controller", no_planning)
+    again = Evaluator(cfg, tmp_path)
+    for name in ("greedy", "reference"):
+        assert again.uncertified[name] == first.uncertified[name]
+        for where, r in first.baselines[name].items():
+            for field in ("min_rate_bps", "rates_bps", "reward", "positions", "alive"):
+                a, b = getattr(r, field), getattr(again.baselines[name][where], field)
+                assert a.dtype == b.dtype and torch.equal(a.nan_to_num(-1.0), b.nan_to_num(-1.0))
+    m1, _ = first.run(_HoverActor())
+    m2, _ = again.run(_HoverActor())
+    assert m1 == m2
+    other = train_config_from_dict(_tiny(reference=True, assignment="fast", random_scenarios=2))
+    assert baseline_cache.cache_key(other) != baseline_cache.cache_key(cfg)
+    monkeypatch.setattr(baseline_cache, "source_digest", lambda: "other code")
+    assert baseline_cache.load_baselines(tmp_path, baseline_cache.cache_key(cfg)) is None
+
+
 class _HoverActor(torch.nn.Module):
     """A stand-in actor that outputs zeros (hover): a fixed policy to score."""
 
@@ -131,12 +163,14 @@ def test_generalise_script_trains_evaluates_and_reports(tmp_path: Path) -> None:
         'train_overrides=["env=random","preset=quick","env.horizon=4"]',
         "heldout.layouts=2",
         "heldout.assignment=fast",
+        f"heldout.baseline_cache={tmp_path / 'baselines'}",
         f"hydra.run.dir={out}",
     ]
     env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads((out / "generalise.json").read_text())
+    assert len(list((tmp_path / "baselines").glob("*.npz"))) == 1  # the reference, kept
     (row,) = data["rows"]
     held = row["layouts"]["heldout"]
     assert len(held["policy"]) == 2 and len(held["reference"]) == 2

@@ -21,6 +21,7 @@ heldout:
   assignment: exact     # evaluation assignment: exact (CP-SAT, certified within rel_gap) | fast
   rel_gap: 1.0e-3       # exact: certified relative gap
   random_schedule: null # train timings of the held-out layouts: null = the training's | uniform | mixed (half meet)
+  baseline_cache: outputs/generalise/baselines  # greedy + reference rollouts kept here per (env, eval, code) and reused; null = none
   work_limit: null      # exact: deterministic work budget per slot instance (null = solver default); uncertified slots are counted
 
 publish: false          # also write docs/<report>

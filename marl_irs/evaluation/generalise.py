@@ -95,7 +95,8 @@ def evaluate_runs(
             key = (repr(ecfg.env), repr(ecfg.eval))
             if key not in evaluators:  # baselines (greedy, reference) planned once per size
                 log.info("planning the reference and greedy controllers at %d x %d", u, m)
-                evaluators[key] = Evaluator(ecfg)
+                cache = ev.get("baseline_cache")
+                evaluators[key] = Evaluator(ecfg, Path(cache) if cache else None)
             evaluator = evaluators[key]
             metrics, _ = evaluator.run(actor)
             rows.append(

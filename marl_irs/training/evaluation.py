@@ -139,7 +139,9 @@ class Evaluator:
     at construction; :meth:`run` rolls the policy out on the same scenarios.
     """
 
-    def __init__(self, cfg: TrainConfig) -> None:
+    def __init__(self, cfg: TrainConfig, baseline_cache: Path | None = None) -> None:
+        """``baseline_cache``: a directory where the greedy and reference rollouts of
+        ``eval.reference`` are kept and reused (:mod:`marl_irs.training.baseline_cache`)."""
         self.cfg = cfg
         ev = cfg.eval
         #: controller -> scenario set -> uncertified slot assignments of its last rollouts
@@ -159,13 +161,37 @@ class Evaluator:
             oracle = OracleController(method="fast")
             self.baselines["oracle"] = self.run_controller(oracle, "oracle", sets=("paper",))
         if ev.reference:
-            # planned with the fast assignment, replayed (scored) with the eval assignment
-            # greedy with the eval assignment: the reference's own greedy candidate, so the
-            # reference is never below it on any layout
-            self.baselines["greedy"] = self.run_controller(GreedyController())
-            self.baselines["reference"] = self.run_controller(reference_controller(), "reference")
+            self._reference_baselines(baseline_cache)
         #: set -> controller -> Σ_k R̄(k) per layout of the newest :meth:`run` (bit/s)
         self.per_layout: dict[str, dict[str, list[float]]] = {}
+
+    def _reference_baselines(self, cache: Path | None) -> None:
+        """The greedy and reference rollouts, from ``cache`` where it holds them."""
+        from marl_irs.training import baseline_cache as bc
+
+        key = bc.cache_key(self.cfg) if cache is not None else ""
+        stored = bc.load_baselines(Path(cache), key) if cache is not None else None
+        if stored is not None:
+            runs, uncertified = stored
+            log.info("evaluation: greedy and reference rollouts from %s/%s.npz", cache, key)
+            self.baselines.update(runs)
+            self.uncertified.update(uncertified)
+            return
+        # planned with the fast assignment, replayed (scored) with the eval assignment
+        # greedy with the eval assignment: the reference's own greedy candidate, so the
+        # reference is never below it on any layout
+        self.baselines["greedy"] = self.run_controller(GreedyController())
+        self.baselines["reference"] = self.run_controller(reference_controller(), "reference")
+        if cache is not None:
+            names = ("greedy", "reference")
+            bc.save_baselines(
+                Path(cache),
+                key,
+                (
+                    {n: self.baselines[n] for n in names},
+                    {n: self.uncertified[n] for n in names},
+                ),
+            )
 
     def run_controller(
         self,

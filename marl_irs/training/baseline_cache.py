@@ -1,0 +1,88 @@
+"""A disk cache of the evaluation's costly baselines (the greedy and reference controllers'
+rollouts), so that scoring several policies, or one policy at several checkpoints, on the same
+held-out layouts plans the references once.
+
+The rollouts depend only on the evaluation's environment and evaluation configs (their layouts
+come from ``eval.scenario_seed``) and on the library's code, so an entry is keyed by the
+SHA-256 of ``repr(cfg.env)``, ``repr(cfg.eval)`` and every ``.py`` file of the ``marl_irs``
+package (:func:`source_digest`): any code change starts a new entry. Entries are ``.npz``
+files of plain arrays read with ``allow_pickle=False`` plus a JSON header, never a pickle.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from marl_irs.controllers import RolloutResult
+
+__all__ = ["cache_key", "load_baselines", "save_baselines", "source_digest"]
+
+_PACKAGE = Path(__file__).resolve().parents[1]
+_FIELDS = ("min_rate_bps", "rates_bps", "reward", "positions", "alive")
+#: controller -> scenario set -> rollout, and controller -> scenario set -> uncertified slots
+Baselines = tuple[dict[str, dict[str, RolloutResult]], dict[str, dict[str, int]]]
+
+
+def source_digest() -> str:
+    """SHA-256 over the paths and contents of the ``marl_irs`` package's ``.py`` files."""
+    h = hashlib.sha256()
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        h.update(str(path.relative_to(_PACKAGE)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def cache_key(cfg) -> str:
+    """The entry name of a :class:`~marl_irs.training.config.TrainConfig`'s baselines."""
+    text = "\n".join([repr(cfg.env), repr(cfg.eval), source_digest()])
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def save_baselines(directory: Path, key: str, baselines: Baselines) -> Path:
+    """Write ``baselines`` under ``directory/<key>.npz`` (atomically: a temporary file then
+    a rename) and return the path."""
+    runs, uncertified = baselines
+    directory.mkdir(parents=True, exist_ok=True)
+    arrays: dict[str, np.ndarray] = {}
+    for name, sets in runs.items():
+        for where, r in sets.items():
+            for f in _FIELDS:
+                arrays[f"{name}/{where}/{f}"] = getattr(r, f).cpu().numpy()
+    header = {
+        "key": key,
+        "runs": {n: sorted(s) for n, s in runs.items()},
+        "uncertified": uncertified,
+    }
+    arrays["header"] = np.array(json.dumps(header))
+    path = directory / f"{key}.npz"
+    tmp = directory / f".{key}.tmp.npz"
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+    return path
+
+
+def load_baselines(directory: Path, key: str) -> Baselines | None:
+    """The entry ``key`` of ``directory`` (``None`` if there is none)."""
+    path = directory / f"{key}.npz"
+    if not path.is_file():
+        return None
+    with np.load(path, allow_pickle=False) as z:
+        header = json.loads(str(z["header"]))
+        if header.get("key") != key:
+            raise ValueError(f"{path}: the entry's key {header.get('key')!r} is not {key!r}")
+        runs: dict[str, dict[str, RolloutResult]] = {}
+        for name, sets in header["runs"].items():
+            runs[name] = {
+                where: RolloutResult(
+                    **{f: torch.from_numpy(z[f"{name}/{where}/{f}"].copy()) for f in _FIELDS}
+                )
+                for where in sets
+            }
+    uncertified: Mapping = header["uncertified"]
+    return runs, {n: {k: int(v) for k, v in c.items()} for n, c in uncertified.items()}
