@@ -113,6 +113,8 @@ def test_baseline_cache_replays_the_reference_without_planning_it(
     assert m1 == m2
     other = train_config_from_dict(_tiny(reference=True, assignment="fast", random_scenarios=2))
     assert baseline_cache.cache_key(other) != baseline_cache.cache_key(cfg)
+    same = train_config_from_dict(_tiny(reference=True, assignment="fast", every_batches=3))
+    assert baseline_cache.cache_key(same) == baseline_cache.cache_key(cfg)  # no schedule field
     monkeypatch.setattr(baseline_cache, "source_digest", lambda: "other code")
     assert baseline_cache.load_baselines(tmp_path, baseline_cache.cache_key(cfg)) is None
 

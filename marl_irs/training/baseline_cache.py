@@ -4,9 +4,10 @@ held-out layouts plans the references once.
 
 The rollouts depend only on the evaluation's environment and evaluation configs (their layouts
 come from ``eval.scenario_seed``) and on the library's code, so an entry is keyed by the
-SHA-256 of ``repr(cfg.env)``, ``repr(cfg.eval)`` and every ``.py`` file of the ``marl_irs``
-package (:func:`source_digest`): any code change starts a new entry. Entries are ``.npz``
-files of plain arrays read with ``allow_pickle=False`` plus a JSON header, never a pickle.
+SHA-256 of ``repr(cfg.env)``, the evaluation fields of :data:`EVAL_FIELDS` and every ``.py``
+file of the ``marl_irs`` package (:func:`source_digest`): any code change starts a new entry.
+Entries are ``.npz`` files of plain arrays read with ``allow_pickle=False`` plus a JSON
+header, never a pickle.
 """
 
 from __future__ import annotations
@@ -38,9 +39,21 @@ def source_digest() -> str:
     return h.hexdigest()
 
 
+#: the evaluation settings the baselines' rollouts depend on (not its schedule or figures)
+EVAL_FIELDS = (
+    "random_scenarios",
+    "scenario_seed",
+    "assignment",
+    "rel_gap",
+    "time_limit_s",
+    "work_limit",
+)
+
+
 def cache_key(cfg) -> str:
     """The entry name of a :class:`~marl_irs.training.config.TrainConfig`'s baselines."""
-    text = "\n".join([repr(cfg.env), repr(cfg.eval), source_digest()])
+    ev = {f: getattr(cfg.eval, f) for f in EVAL_FIELDS}
+    text = "\n".join([repr(cfg.env), repr(ev), source_digest()])
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
