@@ -27,7 +27,14 @@ def _wrap(env):
 
 
 # ---------------------------------------------------------------------------- PettingZoo
-@pytest.mark.parametrize("kw", [{}, {"n_uav": 3, "n_train": 8, "layout": "random"}])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"n_uav": 3, "n_train": 8, "layout": "random"},
+        {"n_uav": 2, "layout": "random", "action_base": "greedy", "channel": SMALL},
+    ],
+)
 def test_parallel_api(kw):
     env = IRSUAVParallelEnv(**kw)
     parallel_api_test(env, num_cycles=100)
@@ -132,6 +139,7 @@ def test_render_rgb_and_human():
 def test_check_env_specs_batched(b):
     check_env_specs(IRSUAVBatchedEnv(b, seed=0))
     check_env_specs(IRSUAVBatchedEnv(b, n_uav=3, n_train=8, layout="random", channel=SMALL, seed=0))
+    check_env_specs(IRSUAVBatchedEnv(b, n_uav=2, action_base="greedy", channel=SMALL, seed=0))
 
 
 def test_check_env_specs_wrapper():

@@ -78,3 +78,4 @@ reward_scale_of: paper    # auto scale of: paper (the paper layout's static SU, 
 episode_mode: trajectory  # trajectory: one step per slot, trains moving (the default) | hillclimb: Algorithm 1 as a hill-climb per slot, trains frozen at a drawn slot (needs reward: paper; docs/model.md)
 hillclimb_steps: 20       # hillclimb: T_max, steps per episode (truncation), in [1, horizon] (open: 20)
 observation: absolute     # absolute: area-frame positions in index order (the paper's) | relative: own frame, trains and other UAVs as tokens (set policies, network.arch=set)
+action_base: none         # none: the action is the move | greedy: residual, move = greedy lookahead's g + 2 a (clipped), g appended to the observation

@@ -18,6 +18,7 @@ from typing import Any
 
 from marl_irs.config.channel_params import RATE_MODELS, ChannelParams
 from marl_irs.config.parts import (
+    ACTION_BASES,
     ASSIGNMENT_METHODS,
     EPISODE_MODES,
     INTER_UAV_MODES,
@@ -40,6 +41,7 @@ from marl_irs.config.parts import (
 from marl_irs.config.validate import ConfigError, check_choice
 
 __all__ = [
+    "ACTION_BASES",
     "ASSIGNMENT_METHODS",
     "EPISODE_MODES",
     "INTER_UAV_MODES",
@@ -129,6 +131,10 @@ class EnvConfig:
             (area-frame positions in index order, the default) or ``"relative"`` (the agent's
             own frame, trains and other UAVs as fixed-size tokens, for size-independent set
             policies; docs/model.md, "Observations").
+        action_base: what an agent's action moves relative to: ``"none"`` (the action is the
+            move, the default) or ``"greedy"`` (residual: the move is the greedy lookahead's
+            ``g`` plus ``2 a``, clipped to ``[-1, 1]^3``, and every observation ends with ``g``;
+            ``a = 0`` flies greedy. :mod:`marl_irs.sim.residual`).
     """
 
     n_uav: int = 1
@@ -157,6 +163,7 @@ class EnvConfig:
     episode_mode: str = "trajectory"
     hillclimb_steps: int = 20
     observation: str = "absolute"
+    action_base: str = "none"
 
     def __post_init__(self) -> None:
         self.validate()
@@ -223,6 +230,7 @@ class EnvConfig:
         if self.episode_mode == "hillclimb":
             _check_hillclimb(self, prefix)
         check_choice(f"{prefix}.observation", self.observation, OBSERVATIONS)
+        check_choice(f"{prefix}.action_base", self.action_base, ACTION_BASES)
 
     @property
     def n_elements(self) -> int:

@@ -48,6 +48,8 @@ TRACK_KINDS: tuple[str, ...] = ("straight", "arc")
 INTER_UAV_MODES: tuple[str, ...] = ("coherent", "incoherent")
 #: per-agent observation layouts (:mod:`marl_irs.sim.rules`; docs/model.md, "Observations")
 OBSERVATIONS: tuple[str, ...] = ("absolute", "relative")
+#: what an action moves relative to (``EnvConfig.action_base``): itself, or the greedy move
+ACTION_BASES: tuple[str, ...] = ("none", "greedy")
 #: the relative gap the ``exact`` solver accepts (``[0, 1)``, as
 #: :func:`marl_irs.assignment.solve` checks it)
 REL_GAP_RANGE: dict[str, Any] = {"lo": 0.0, "hi": 1.0, "hi_open": True}

@@ -30,12 +30,18 @@ class Controller:
     """Base class: ``act(sim) -> [B, U, 3]``; ``controller(sim_or_env)`` does the same."""
 
     name = "controller"
+    #: ``act`` returns moves (the default), mapped to the simulator's action space
+    #: (:meth:`~marl_irs.sim.Simulator.action_for`: residuals with ``action_base = "greedy"``);
+    #: ``False``: ``act`` already returns actions of that space (a learned policy)
+    chooses_moves = True
 
     def act(self, sim: Simulator) -> Tensor:  # pragma: no cover - interface
         raise NotImplementedError
 
     def __call__(self, target) -> Tensor:
-        return self.act(sim_of(target))
+        sim = sim_of(target)
+        action = self.act(sim)
+        return sim.action_for(action) if self.chooses_moves else action
 
 
 class ControllerPolicy:

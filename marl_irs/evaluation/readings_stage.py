@@ -77,7 +77,7 @@ def slot_geometry(
     ctrl = ReplayController(positions)
     uavs, trains = [], []
     for _ in range(sim.horizon):
-        sim.step(ctrl.act(sim))
+        sim.step(ctrl(sim))
         uavs.append(sim.uav[0].clone())
         trains.append(sim.train_kinematics()[0][0].clone())
     return sim.bs[0].clone(), torch.stack(uavs), torch.stack(trains)

@@ -45,6 +45,7 @@ from marl_irs.geometry import (
     point_on_segments,
 )
 from marl_irs.sim.episodes import EpisodeStarts, check_seed, episode_steps
+from marl_irs.sim.residual import compose, with_base
 from marl_irs.sim.rules import (
     StepArrays,
     StepOutput,
@@ -276,6 +277,9 @@ class Simulator(EpisodeStarts):
             a = action.detach().cpu().numpy() if isinstance(action, Tensor) else np.asarray(action)
             self._check_action(a.shape, a.dtype.kind)
             action = a.astype(self.single.dt, copy=False).reshape(b, u, 3)
+        if self.base_action is not None:  # residual actions over the greedy move
+            move = compose(self.base_action, _as_tensor(action))
+            action = move if self.single is None else move.numpy().astype(self.single.dt)
         bs, uav, trains, seg, prev, scale, t, done = self._state()
         # 1. trains
         trains = trains.advanced(self._train_dt_s)  # 0 in hill-climb mode: frozen
@@ -327,8 +331,9 @@ class Simulator(EpisodeStarts):
         if self.record_paths:
             path, ar = (self.path, self._arange) if self.single is None else (self.path.numpy(), 0)
             path[ar, xp.minimum(t, self.horizon)] = new
+        self._refresh_base()
         return StepOutput(
-            obs=obs,
+            obs=with_base(obs, self.base_action),
             reward=reward,
             terminated=terminated,
             truncated=truncated,
@@ -348,7 +353,7 @@ class Simulator(EpisodeStarts):
         if self.single is not None:
             tpos, tvel = tpos.numpy(), tvel.numpy()
         obs = observation(self._xp, self._frame_xp, uav, bs, tpos, tvel, t, min_rate, scale)
-        return _as_tensor(obs)
+        return _as_tensor(with_base(obs, self.base_action))
 
     def global_state(self) -> Tensor:
         """``[B, state_dim]``: all UAVs (3U), BS, trains, velocities, t/horizon,

@@ -23,6 +23,7 @@ from marl_irs.sim.hillclimb import (
     reset_slots,
     train_step_s,
 )
+from marl_irs.sim.residual import base_moves, residual_for
 from marl_irs.sim.scales import layout_scale
 
 __all__ = ["EpisodeStarts", "check_seed", "episode_steps"]
@@ -133,7 +134,24 @@ class EpisodeStarts:
             if hill:
                 self._slot[idx] = k
         self._views = None  # the step's numpy views of the state (one environment)
+        self._refresh_base()
         return self.observation()
+
+    def _refresh_base(self) -> None:
+        """``base_action [B, U, 3]``: the greedy move of every environment for its next slot
+        (``action_base = "greedy"``, :mod:`marl_irs.sim.residual`), else ``None``."""
+        self.base_action = None
+        if self.cfg.action_base == "greedy":
+            self.base_action = base_moves(
+                self.cfg, self.bs, self.uav, self.trains, self.scale_bps, self.train_positions
+            )
+
+    def action_for(self, move: Tensor) -> Tensor:
+        """The action that makes the moves ``move [B, U, 3]`` (a controller's choice): ``move``
+        itself, or with ``action_base = "greedy"`` its residual over the greedy move."""
+        if self.base_action is None:
+            return move
+        return residual_for(self.base_action, torch.as_tensor(move, device=self.device))
 
     def _layout_scales(self, sc: Scenario) -> Tensor | None:
         """``[n]`` reward scales of the layouts being reset with ``reward_scale_of`` =

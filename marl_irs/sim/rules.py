@@ -321,6 +321,8 @@ def observation_layout(cfg: EnvConfig) -> dict[str, slice]:
             ("time", 1),
             ("min_rate", 1),
         ]
+    if cfg.action_base == "greedy":  # the greedy move the action is relative to (sim.residual)
+        names.append(("greedy_move", 3))
     out, i = {}, 0
     for name, n in names:
         out[name] = slice(i, i + n)

@@ -69,6 +69,7 @@ class PolicyController(Controller):
     actions)."""
 
     name = "policy"
+    chooses_moves = False  # the actor's actions are the env's (residual ones too)
 
     def __init__(self, actor: torch.nn.Module) -> None:
         self.actor = actor

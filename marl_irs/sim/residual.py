@@ -1,0 +1,66 @@
+"""Actions relative to the greedy lookahead (``EnvConfig.action_base = "greedy"``).
+
+A residual action space in the sense of residual policy learning (Silver et al. 2018,
+"Residual Policy Learning"; Johannink et al. 2019, "Residual Reinforcement Learning for Robot
+Control"): before every slot the simulator computes the greedy lookahead's move ``g [B, U, 3]``
+(:func:`marl_irs.sim.greedy_moves` with the ``fast`` assignment, as the greedy controller
+and the greedy reward scale do: the one-step best of ``{-1, 0, 1}^3`` under the known train
+schedule), appends it to every agent's observation and moves each UAV by
+
+    ``clip(g + RESIDUAL_GAIN * a, -1, 1)``  (then scaled and norm-clipped as any action, C6)
+
+for the agent's action ``a`` in ``[-1, 1]^3``. ``a = 0`` flies greedy; with the gain 2 every
+move in ``[-1, 1]^3`` is reachable from every ``g``. The policy learns where greedy's one-slot
+horizon is wrong (anticipating the trains, sharing them between UAVs) and keeps greedy's
+precision elsewhere. Controllers that choose moves themselves (greedy, static, the reference)
+are unaffected: their moves are mapped back by :func:`residual_for` (exact inverse on
+``[-1, 1]^3``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from marl_irs.sim.lookahead import greedy_moves
+
+__all__ = ["RESIDUAL_GAIN", "base_moves", "compose", "residual_for", "with_base"]
+
+#: the residual's scale: ``g + 2 a`` reaches all of ``[-1, 1]^3`` from any ``g``
+RESIDUAL_GAIN = 2.0
+
+
+def base_moves(cfg, bs_m: Tensor, uav_m: Tensor, trains, scale_bps: Tensor, positions) -> Tensor:
+    """The greedy move ``g [B, U, 3]`` of UAVs at ``uav_m`` for the next slot: the trains
+    (:class:`~marl_irs.geometry.TrainState`) advanced by ``cfg.dt_s`` and placed by
+    ``positions(s_m) -> (pos [B, M, 3], ...)``."""
+    tpos_m, _ = positions(trains.advanced(cfg.dt_s).s_m)
+    return greedy_moves(cfg, bs_m, uav_m, tpos_m, scale_bps, method="fast")[0]
+
+
+def compose(base: Tensor, action: Tensor) -> Tensor:
+    """The move ``clip(base + RESIDUAL_GAIN * a, -1, 1)`` of residual actions ``a`` (NaN
+    counts as 0, values clipped to ``[-1, 1]`` first, as :func:`~marl_irs.geometry.move_uavs`
+    does with moves)."""
+    a = torch.nan_to_num(action.to(base.dtype), nan=0.0).clamp(-1.0, 1.0)
+    return (base + RESIDUAL_GAIN * a).clamp(-1.0, 1.0)
+
+
+def residual_for(base: Tensor, move: Tensor) -> Tensor:
+    """The residual action whose :func:`compose` with ``base`` is ``move`` (clipped to
+    ``[-1, 1]^3``, NaN as 0): ``(move - base) / RESIDUAL_GAIN``."""
+    m = torch.nan_to_num(move.to(base.dtype), nan=0.0).clamp(-1.0, 1.0)
+    return (m - base) / RESIDUAL_GAIN
+
+
+def with_base(obs: Any, base: Tensor | None) -> Any:
+    """The observation ``obs [B, U, D]`` (a tensor, or a numpy array on the one-environment
+    path) with the greedy move ``base [B, U, 3]`` appended (``None``: ``obs`` unchanged)."""
+    if base is None:
+        return obs
+    if isinstance(obs, np.ndarray):
+        return np.concatenate([obs, base.numpy().astype(obs.dtype)], axis=-1)
+    return torch.cat([obs, base.to(obs.dtype)], dim=-1)

@@ -1,0 +1,86 @@
+"""Residual actions over the greedy lookahead (``env.action_base = "greedy"``,
+marl_irs.sim.residual)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from marl_irs.channel import ChannelParams
+from marl_irs.config import ConfigError, EnvConfig
+from marl_irs.controllers import GreedyController, StaticController, rollout
+from marl_irs.sim import Simulator, greedy_moves
+from marl_irs.sim.residual import RESIDUAL_GAIN, compose, residual_for
+from marl_irs.training.config import train_config_from_dict
+
+SMALL = ChannelParams(nx=4, ny=4)
+
+
+def test_compose_and_its_inverse_reach_every_move_from_every_base() -> None:
+    g = torch.Generator().manual_seed(0)
+    base = torch.randint(-1, 2, (500, 2, 3), generator=g).double()
+    move = 2 * torch.rand(500, 2, 3, generator=g, dtype=torch.float64) - 1
+    a = residual_for(base, move)
+    assert a.abs().max() <= 1.0  # a residual in the action box reaches any move in [-1, 1]^3
+    torch.testing.assert_close(compose(base, a), move, rtol=0, atol=1e-15)
+    torch.testing.assert_close(compose(base, torch.zeros_like(a)), base, rtol=0, atol=0)
+    # by hand: g = (1, 0, -1), a = (-1, 0.25, 0.2) -> clip((1 - 2, 0.5, -1 + 0.4)) = (-1, 0.5, -0.6)
+    out = compose(torch.tensor([1.0, 0.0, -1.0]), torch.tensor([-1.0, 0.25, 0.2]))
+    torch.testing.assert_close(out, torch.tensor([-1.0, 0.5, -0.6]))
+    assert RESIDUAL_GAIN == 2.0
+    # NaN residuals count as 0, out-of-box ones are clipped first
+    nan = compose(torch.zeros(3), torch.tensor([float("nan"), 5.0, -5.0]))
+    torch.testing.assert_close(nan, torch.tensor([0.0, 1.0, -1.0]))
+
+
+@pytest.mark.parametrize(("layout", "n_uav"), [("paper", 1), ("random", 2), ("random", 3)])
+def test_zero_residual_flies_greedy_and_controllers_keep_their_moves(layout, n_uav) -> None:
+    plain = EnvConfig(layout=layout, n_uav=n_uav, channel=SMALL, horizon=8)
+    res = plain.replace(action_base="greedy")
+    sim = Simulator(res, 3, seed=4)
+    assert sim.obs_dim == Simulator(plain, 3, seed=4).obs_dim + 3
+    for ctrl in (GreedyController(), StaticController()):  # moves mapped to residuals exactly
+        a = rollout(Simulator(plain, 3, seed=4), ctrl, seed=4)
+        b = rollout(sim, ctrl, seed=4)
+        torch.testing.assert_close(a.positions, b.positions, rtol=0, atol=1e-4)
+        torch.testing.assert_close(a.objective, b.objective, rtol=1e-5, atol=0)
+    greedy = rollout(Simulator(plain, 3, seed=4), GreedyController(method="fast"), seed=4)
+    obs = sim.reset(seed=4)
+    path = [sim.uav.clone()]
+    for _ in range(sim.horizon):
+        # the observation ends with the greedy move of the coming slot
+        tpos, _ = sim.train_positions(sim.trains.advanced(res.dt_s).s_m)
+        g = greedy_moves(res, sim.bs, sim.uav, tpos, sim.scale_bps, method="fast")[0]
+        torch.testing.assert_close(obs[..., -3:], g.to(obs.dtype), rtol=0, atol=0)
+        obs = sim.step(torch.zeros(3, n_uav, 3)).obs
+        path.append(sim.uav.clone())
+    torch.testing.assert_close(torch.stack(path), greedy.positions.to(sim.dtype), rtol=0, atol=0)
+
+
+def test_one_environment_numpy_path_takes_residuals_too() -> None:
+    cfg = EnvConfig(action_base="greedy")
+    sim = Simulator(cfg, 1, seed=0)
+    assert sim.executor == "numpy" and sim.observation().shape == (1, 1, sim.obs_dim)
+    a = rollout(sim, GreedyController(), seed=0)
+    b = rollout(Simulator(EnvConfig(), 1, seed=0), GreedyController(), seed=0)
+    torch.testing.assert_close(a.positions, b.positions, rtol=0, atol=0)
+    # a full residual (+1 in x) over the greedy move g moves along clip(g + (2, 0, 0)) =
+    # (1, g_y, g_z), scaled by v_max dt and norm-clipped to it (C6)
+    sim.reset(seed=0)
+    start, g = sim.uav.clone().double(), sim.base_action[0, 0].double()
+    sim.step_arrays(torch.tensor([[[1.0, 0.0, 0.0]]]).numpy())
+    d = torch.tensor([1.0, float(g[1]), float(g[2])], dtype=torch.float64)
+    want = start[0, 0] + cfg.uav.v_max_mps * cfg.dt_s * d / max(1.0, float(d.norm()))
+    torch.testing.assert_close(sim.uav[0, 0].double(), want, rtol=0, atol=1e-3)
+
+
+def test_bad_action_base_and_set_networks_are_refused() -> None:
+    with pytest.raises(ConfigError, match=r"env.action_base = 'residual' is not allowed"):
+        EnvConfig(action_base="residual")
+    with pytest.raises(ConfigError, match="network.arch = 'set' needs env.action_base = 'none'"):
+        train_config_from_dict(
+            {
+                "env": {"observation": "relative", "action_base": "greedy"},
+                "network": {"arch": "set"},
+            }
+        )
