@@ -11,7 +11,6 @@ from marl_irs.config import ConfigError, EnvConfig
 from marl_irs.controllers import GreedyController, StaticController, rollout
 from marl_irs.sim import Simulator, greedy_moves
 from marl_irs.sim.residual import RESIDUAL_GAIN, compose, residual_for
-from marl_irs.training.config import train_config_from_dict
 
 SMALL = ChannelParams(nx=4, ny=4)
 
@@ -74,13 +73,6 @@ def test_one_environment_numpy_path_takes_residuals_too() -> None:
     torch.testing.assert_close(sim.uav[0, 0].double(), want, rtol=0, atol=1e-3)
 
 
-def test_bad_action_base_and_set_networks_are_refused() -> None:
+def test_bad_action_base_is_refused() -> None:
     with pytest.raises(ConfigError, match=r"env.action_base = 'residual' is not allowed"):
         EnvConfig(action_base="residual")
-    with pytest.raises(ConfigError, match="network.arch = 'set' needs env.action_base = 'none'"):
-        train_config_from_dict(
-            {
-                "env": {"observation": "relative", "action_base": "greedy"},
-                "network": {"arch": "set"},
-            }
-        )

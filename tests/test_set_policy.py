@@ -287,6 +287,32 @@ def test_a_policy_built_for_one_size_runs_at_another():
         make_actor(Simulator(build_config(n_uav=2, channel=SMALL), 1).obs_dim, 2, NET)
 
 
+def test_set_policy_reads_the_greedy_move_and_runs_at_other_sizes():
+    """With ``env.action_base = greedy`` the observation ends with the greedy move: the set
+    networks take it as own features (``obs_extra = 3``), run at other sizes, and the move
+    changes their output; read without it, the layout is refused."""
+    from marl_irs.sim import observation_extra
+
+    cfg = rel(n_uav=2, n_train=4, action_base="greedy")
+    extra = observation_extra(cfg)
+    assert extra == 3
+    dim = Simulator(cfg, 1, seed=0).obs_dim
+    torch.manual_seed(0)
+    actor, critic = make_actor(dim, 2, NET, extra), make_critic(dim, 2, NET, extra)
+    for u, m in ((1, 4), (3, 6)):
+        sim = Simulator(cfg.replace(n_uav=u, n_train=m, layout="random"), 3, seed=0)
+        obs = sim.observation()
+        la = loc_of(actor, obs)
+        assert la.shape == (3, u, 3) and torch.isfinite(la).all()
+        other = obs.clone()
+        other[..., -3:] = -other[..., -3:] + 0.5
+        assert (loc_of(actor, other) - la).abs().max() > 1e-4
+        q = q_of(critic, obs, torch.zeros(3, u, 3))
+        assert q.shape == (3, u, 1) and torch.isfinite(q).all()
+    with pytest.raises(ValueError, match="not the relative layout"):
+        make_actor(dim, 2, NET)  # 3 values too many for the plain relative layout
+
+
 def test_set_arch_config_checks(tmp_path: Path):
     with pytest.raises(ConfigError, match="network.arch = 'set' needs env.observation"):
         train_config_from_dict({"network": {"arch": "set"}})
@@ -348,3 +374,5 @@ def test_tiny_set_training_runs_resumes_and_transfers(tmp_path: Path):
             assert r.positions.shape[2] == u and torch.isfinite(r.objective).all()
     with pytest.raises(ValueError, match="observation"):
         load_policy(run, env=cfg.env.replace(observation="absolute"))
+    with pytest.raises(ValueError, match="env.action_base = 'greedy' differs from the run's"):
+        load_policy(run, env=cfg.env.replace(action_base="greedy"))

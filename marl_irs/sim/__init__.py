@@ -5,7 +5,13 @@ kernels of one environment (:mod:`~marl_irs.sim.single`) and the batched
 
 from marl_irs.sim.core import EXECUTORS, Simulator
 from marl_irs.sim.lookahead import greedy_moves
-from marl_irs.sim.rules import StepArrays, StepOutput, count_violations, hard_separation
+from marl_irs.sim.rules import (
+    StepArrays,
+    StepOutput,
+    count_violations,
+    hard_separation,
+    observation_extra,
+)
 from marl_irs.sim.scales import greedy_scale, layout_scale, reward_scale
 from marl_irs.sim.slot import (
     assign,
@@ -29,6 +35,7 @@ __all__ = [
     "greedy_scale",
     "hard_separation",
     "layout_scale",
+    "observation_extra",
     "reward_scale",
     "slot_rates",
     "slot_rates_and_counts",

@@ -64,6 +64,7 @@ __all__ = [
     "hard_separation",
     "observation",
     "observation_frame",
+    "observation_extra",
     "observation_layout",
     "observation_size",
     "relative_observation",
@@ -321,13 +322,19 @@ def observation_layout(cfg: EnvConfig) -> dict[str, slice]:
             ("time", 1),
             ("min_rate", 1),
         ]
-    if cfg.action_base == "greedy":  # the greedy move the action is relative to (sim.residual)
-        names.append(("greedy_move", 3))
+    if observation_extra(cfg):  # the greedy move the action is relative to (sim.residual)
+        names.append(("greedy_move", observation_extra(cfg)))
     out, i = {}, 0
     for name, n in names:
         out[name] = slice(i, i + n)
         i += n
     return out
+
+
+def observation_extra(cfg: EnvConfig) -> int:
+    """Values after the observation's tail: 3 (the greedy move) with ``action_base =
+    "greedy"``, else 0."""
+    return 3 if cfg.action_base == "greedy" else 0
 
 
 def observation_size(cfg: EnvConfig) -> int:

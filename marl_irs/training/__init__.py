@@ -8,11 +8,12 @@ policy loading (:func:`load_policy`)."""
 from marl_irs.training.config import TrainConfig, train_config_from_dict
 
 
-def load_policy(run_dir):  # noqa: ANN001, ANN201 - thin lazy re-export
-    """See :func:`marl_irs.training.policy.load_policy`."""
+def load_policy(run_dir, env=None):  # noqa: ANN001, ANN201 - thin lazy re-export
+    """See :func:`marl_irs.training.policy.load_policy` (``env``: run it in another
+    environment config, e.g. another size for a set policy)."""
     from marl_irs.training.policy import load_policy as _load
 
-    return _load(run_dir)
+    return _load(run_dir, env)
 
 
 __all__ = ["TrainConfig", "load_policy", "train_config_from_dict"]

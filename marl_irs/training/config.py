@@ -269,11 +269,6 @@ class TrainConfig:
                 "network.arch = 'set' needs env.observation = 'relative' (the token layout a "
                 f"set network splits), got env.observation = {self.env.observation!r}"
             )
-        if self.network.arch == "set" and self.env.action_base != "none":
-            raise ConfigError(
-                "network.arch = 'set' needs env.action_base = 'none' (its token layout has no"
-                f" slot for the greedy move yet), got env.action_base = {self.env.action_base!r}"
-            )
         if self.stop_after_batches is not None:
             _int(self, "", "stop_after_batches", 1, 1e12)
         if self.seed == self.eval.scenario_seed:

@@ -31,6 +31,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs.utils import ExplorationType
 
 from marl_irs.envs import GROUP
+from marl_irs.sim import observation_extra
 from marl_irs.training import checkpoint as ckpt
 from marl_irs.training import rundir
 from marl_irs.training.buffer_io import restore_buffer
@@ -102,8 +103,9 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
     obs_dim = observation_dim(env)
 
     # ---------------------------------------------------------------- modules
-    actor = make_actor(obs_dim, n_uav, cfg.network).to(device)
-    critic = make_critic(obs_dim, n_uav, cfg.network).to(device)
+    extra = observation_extra(cfg.env)  # the greedy move of env.action_base=greedy
+    actor = make_actor(obs_dim, n_uav, cfg.network, extra).to(device)
+    critic = make_critic(obs_dim, n_uav, cfg.network, extra).to(device)
     loss, target_update = make_loss(actor, critic, n_uav, cfg.optim)
     loss = loss.to(device)
     optimizer = make_optimizer(loss, cfg.optim)

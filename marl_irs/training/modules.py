@@ -38,17 +38,20 @@ class _Concat(nn.Module):
         return torch.cat([obs, act], -1)
 
 
-def make_actor(obs_dim: int, n_uav: int, net: NetworkConfig) -> ProbabilisticActor:
+def make_actor(
+    obs_dim: int, n_uav: int, net: NetworkConfig, obs_extra: int = 0
+) -> ProbabilisticActor:
     """Per-UAV Gaussian policy squashed by tanh to ``[-1, 1]^3``.
 
     Reads ``(GROUP, "observation")`` ``[..., U, obs_dim]``, writes ``(GROUP, "action")``
     and ``(GROUP, "action_log_prob")``. Deterministic mode (evaluation) is the tanh of the mean.
     ``net.arch == "set"``: :class:`SetActorNet`, which runs on any ``U`` and ``M`` (``obs_dim``
-    and ``n_uav`` only check the layout and size the action spec).
+    and ``n_uav`` only check the layout and size the action spec; ``obs_extra``: own features
+    after the relative layout's tail, :func:`marl_irs.sim.observation_extra`).
     """
     if net.arch == "set":
-        set_sizes(obs_dim, n_uav)  # a ValueError unless obs_dim is a relative layout
-        mlp: nn.Module = SetActorNet(net, ACTION_DIM)
+        set_sizes(obs_dim, n_uav, obs_extra)  # a ValueError unless obs_dim is a relative layout
+        mlp: nn.Module = SetActorNet(net, ACTION_DIM, obs_extra)
     else:
         mlp = MultiAgentMLP(
             n_agent_inputs=obs_dim,
@@ -77,12 +80,15 @@ def make_actor(obs_dim: int, n_uav: int, net: NetworkConfig) -> ProbabilisticAct
     )
 
 
-def make_critic(obs_dim: int, n_uav: int, net: NetworkConfig) -> TensorDictSequential:
+def make_critic(
+    obs_dim: int, n_uav: int, net: NetworkConfig, obs_extra: int = 0
+) -> TensorDictSequential:
     """Q(o, a) per UAV; centralised = each UAV's Q sees all UAVs' observations and actions.
-    ``net.arch == "set"``: :class:`SetCriticNet` (any ``U`` and ``M``)."""
+    ``net.arch == "set"``: :class:`SetCriticNet` (any ``U`` and ``M``; ``obs_extra`` as in
+    :func:`make_actor`)."""
     if net.arch == "set":
-        set_sizes(obs_dim, n_uav)
-        q = SetCriticNet(net, ACTION_DIM)
+        set_sizes(obs_dim, n_uav, obs_extra)
+        q = SetCriticNet(net, ACTION_DIM, obs_extra)
         return TensorDictSequential(
             TensorDictModule(q, in_keys=[OBS, ACTION], out_keys=[(GROUP, "state_action_value")])
         )

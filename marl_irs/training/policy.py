@@ -10,7 +10,7 @@ import torch
 from torchrl.modules import ProbabilisticActor
 
 from marl_irs.config import EnvConfig
-from marl_irs.sim.rules import observation_size
+from marl_irs.sim.rules import observation_extra, observation_size
 from marl_irs.training.config import TrainConfig, train_config_from_dict
 from marl_irs.training.modules import make_actor
 from marl_irs.training.safe_io import check_finite
@@ -52,6 +52,11 @@ def load_policy(
             f"env.observation = {target.observation!r} differs from the run's "
             f"{cfg.env.observation!r}: the policy reads the observation it was trained on"
         )
+    if target.action_base != cfg.env.action_base:
+        raise ValueError(
+            f"env.action_base = {target.action_base!r} differs from the run's "
+            f"{cfg.env.action_base!r}: the policy's actions are relative to its base"
+        )
     obs_dim = observation_size(target)
     sizes = (target.n_uav, target.n_train)
     if cfg.network.arch != "set" and sizes != (cfg.env.n_uav, cfg.env.n_train):
@@ -60,7 +65,7 @@ def load_policy(
             f"(n_uav = {cfg.env.n_uav}, n_train = {cfg.env.n_train}); train with "
             "network.arch = 'set' and env.observation = 'relative' to run at other sizes"
         )
-    actor = make_actor(obs_dim, target.n_uav, cfg.network)
+    actor = make_actor(obs_dim, target.n_uav, cfg.network, observation_extra(target))
     weights = Path(run_dir) / "policy.pt"
     if not weights.is_file():
         raise FileNotFoundError(f"{run_dir}: no policy.pt (the run has not saved a checkpoint yet)")

@@ -53,25 +53,29 @@ _ACT = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 K = RELATIVE_TOKENS
 
 
-def set_sizes(obs_dim: int, n_uav: int) -> int:
+def set_sizes(obs_dim: int, n_uav: int, extra: int = 0) -> int:
     """The number of trains ``M`` of a relative observation of ``obs_dim`` values per agent and
-    ``n_uav`` agents; a ``ValueError`` if ``obs_dim`` is no such layout."""
-    fixed = K.self_dim + K.tail_dim + K.other_dim * (n_uav - 1)
+    ``n_uav`` agents, ending with ``extra`` own features after the tail (the greedy move of
+    ``env.action_base = "greedy"``: :func:`marl_irs.sim.observation_extra`); a ``ValueError``
+    if ``obs_dim`` is no such layout."""
+    fixed = K.self_dim + K.tail_dim + extra + K.other_dim * (n_uav - 1)
     rest = obs_dim - fixed
     if n_uav < 1 or rest < K.train_dim or rest % K.train_dim:
         raise ValueError(
             f"an observation of {obs_dim} values per agent with U = {n_uav} agents is not the "
             f"relative layout {K.self_dim} + {K.train_dim} M + {K.other_dim} (U-1) + "
-            f"{K.tail_dim} (M >= 1 trains): set networks need env.observation = 'relative'"
+            f"{K.tail_dim} + {extra} (M >= 1 trains): set networks need env.observation = "
+            "'relative'"
         )
     return rest // K.train_dim
 
 
-def split_tokens(obs: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-    """``obs [..., U, D]`` -> own features with the tail ``[..., U, 9]``, train tokens
-    ``[..., U, M, 6]`` and other-UAV tokens ``[..., U, U-1, 4]``."""
+def split_tokens(obs: Tensor, extra: int = 0) -> tuple[Tensor, Tensor, Tensor]:
+    """``obs [..., U, D]`` -> own features with the tail and the ``extra`` ones
+    ``[..., U, 9 + extra]``, train tokens ``[..., U, M, 6]`` and other-UAV tokens
+    ``[..., U, U-1, 4]``."""
     u, d = obs.shape[-2], obs.shape[-1]
-    m = set_sizes(d, u)
+    m = set_sizes(d, u, extra)
     lead = obs.shape[:-1]
     a = K.self_dim
     b = a + K.train_dim * m
@@ -119,17 +123,19 @@ def _mlp(n_in: int, n_out: int, depth: int, net: NetworkConfig, width: int | Non
 
 class SetEncoder(nn.Module):
     """``[..., U, D]`` relative observations -> ``[..., U, out_dim]`` per-agent encodings,
-    symmetric in the trains and in the other UAVs (module docstring); ``out_dim = 9 + 4 w``."""
+    symmetric in the trains and in the other UAVs (module docstring); ``out_dim = 9 + extra +
+    4 w`` (``extra``: own features after the tail, :func:`set_sizes`)."""
 
-    def __init__(self, net: NetworkConfig) -> None:
+    def __init__(self, net: NetworkConfig, extra: int = 0) -> None:
         super().__init__()
+        self.extra = int(extra)
         w = token_width(net)
         self.train_token = _mlp(K.train_dim, w, 1, net, w)
         self.other_token = _mlp(K.other_dim, w, 1, net, w)
-        self.out_dim = K.self_dim + K.tail_dim + 4 * w
+        self.out_dim = K.self_dim + K.tail_dim + self.extra + 4 * w
 
     def forward(self, obs: Tensor) -> Tensor:
-        own, trains, others = split_tokens(obs)
+        own, trains, others = split_tokens(obs, self.extra)
         return torch.cat([own, pool(self.train_token(trains)), pool(self.other_token(others))], -1)
 
 
@@ -137,9 +143,9 @@ class SetActorNet(nn.Module):
     """``[..., U, D] -> [..., U, 2 * action_dim]`` (loc and the scale's pre-activation, for
     ``NormalParamExtractor``), one network for every UAV."""
 
-    def __init__(self, net: NetworkConfig, action_dim: int) -> None:
+    def __init__(self, net: NetworkConfig, action_dim: int, extra: int = 0) -> None:
         super().__init__()
-        self.encoder = SetEncoder(net)
+        self.encoder = SetEncoder(net, extra)
         self.head = _mlp(self.encoder.out_dim, 2 * action_dim, net.depth, net)
 
     def forward(self, obs: Tensor) -> Tensor:
@@ -150,9 +156,9 @@ class SetCriticNet(nn.Module):
     """``Q_u`` of every UAV ``[..., U, 1]`` from observations ``[..., U, D]`` and actions
     ``[..., U, action_dim]`` (module docstring)."""
 
-    def __init__(self, net: NetworkConfig, action_dim: int) -> None:
+    def __init__(self, net: NetworkConfig, action_dim: int, extra: int = 0) -> None:
         super().__init__()
-        self.encoder = SetEncoder(net)
+        self.encoder = SetEncoder(net, extra)
         e = self.encoder.out_dim + action_dim
         self.centralised = net.centralised_critic
         w = token_width(net)
