@@ -27,6 +27,12 @@ def test_compose_and_its_inverse_reach_every_move_from_every_base() -> None:
     out = compose(torch.tensor([1.0, 0.0, -1.0]), torch.tensor([-1.0, 0.25, 0.2]))
     torch.testing.assert_close(out, torch.tensor([-1.0, 0.5, -0.6]))
     assert RESIDUAL_GAIN == 2.0
+    # power 3: the same moves reachable, small actions move little: a = 0.1 -> 2e-3 off g
+    a3 = residual_for(base, move, 3.0)
+    assert a3.abs().max() <= 1.0
+    torch.testing.assert_close(compose(base, a3, 3.0), move, rtol=0, atol=1e-12)
+    small = compose(torch.zeros(3), torch.tensor([0.1, -0.1, 1.0]), 3.0)
+    torch.testing.assert_close(small, torch.tensor([2e-3, -2e-3, 1.0]))
     # NaN residuals count as 0, out-of-box ones are clipped first
     nan = compose(torch.zeros(3), torch.tensor([float("nan"), 5.0, -5.0]))
     torch.testing.assert_close(nan, torch.tensor([0.0, 1.0, -1.0]))
@@ -35,7 +41,7 @@ def test_compose_and_its_inverse_reach_every_move_from_every_base() -> None:
 @pytest.mark.parametrize(("layout", "n_uav"), [("paper", 1), ("random", 2), ("random", 3)])
 def test_zero_residual_flies_greedy_and_controllers_keep_their_moves(layout, n_uav) -> None:
     plain = EnvConfig(layout=layout, n_uav=n_uav, channel=SMALL, horizon=8)
-    res = plain.replace(action_base="greedy")
+    res = plain.replace(action_base="greedy", residual_power=1.0 if n_uav < 3 else 3.0)
     sim = Simulator(res, 3, seed=4)
     assert sim.obs_dim == Simulator(plain, 3, seed=4).obs_dim + 3
     for ctrl in (GreedyController(), StaticController()):  # moves mapped to residuals exactly
@@ -76,3 +82,5 @@ def test_one_environment_numpy_path_takes_residuals_too() -> None:
 def test_bad_action_base_is_refused() -> None:
     with pytest.raises(ConfigError, match=r"env.action_base = 'residual' is not allowed"):
         EnvConfig(action_base="residual")
+    with pytest.raises(ConfigError, match="env.residual_power"):
+        EnvConfig(action_base="greedy", residual_power=0.5)

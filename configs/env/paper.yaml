@@ -79,3 +79,4 @@ episode_mode: trajectory  # trajectory: one step per slot, trains moving (the de
 hillclimb_steps: 20       # hillclimb: T_max, steps per episode (truncation), in [1, horizon] (open: 20)
 observation: absolute     # absolute: area-frame positions in index order (the paper's) | relative: own frame, trains and other UAVs as tokens (set policies, network.arch=set)
 action_base: none         # none: the action is the move | greedy: residual, move = greedy lookahead's g + 2 a (clipped), g appended to the observation
+residual_power: 1.0       # greedy base: move = g + 2 sign(a)|a|^p, p in [1, 5] (1 linear; 3 finer corrections near greedy)

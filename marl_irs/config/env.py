@@ -135,6 +135,9 @@ class EnvConfig:
             move, the default) or ``"greedy"`` (residual: the move is the greedy lookahead's
             ``g`` plus ``2 a``, clipped to ``[-1, 1]^3``, and every observation ends with ``g``;
             ``a = 0`` flies greedy. :mod:`marl_irs.sim.residual`).
+        residual_power: ``p`` in ``[1, 5]``: with ``action_base = "greedy"`` the move is
+            ``g + 2 sign(a) |a|^p`` (1: linear, the default; 3: finer corrections near greedy,
+            every move still reachable).
     """
 
     n_uav: int = 1
@@ -164,6 +167,7 @@ class EnvConfig:
     hillclimb_steps: int = 20
     observation: str = "absolute"
     action_base: str = "none"
+    residual_power: float = 1.0
 
     def __post_init__(self) -> None:
         self.validate()
@@ -231,6 +235,7 @@ class EnvConfig:
             _check_hillclimb(self, prefix)
         check_choice(f"{prefix}.observation", self.observation, OBSERVATIONS)
         check_choice(f"{prefix}.action_base", self.action_base, ACTION_BASES)
+        num_field(self, prefix, "residual_power", lo=1.0, hi=5.0)
 
     @property
     def n_elements(self) -> int:

@@ -278,7 +278,7 @@ class Simulator(EpisodeStarts):
             self._check_action(a.shape, a.dtype.kind)
             action = a.astype(self.single.dt, copy=False).reshape(b, u, 3)
         if self.base_action is not None:  # residual actions over the greedy move
-            move = compose(self.base_action, _as_tensor(action))
+            move = compose(self.base_action, _as_tensor(action), self.cfg.residual_power)
             action = move if self.single is None else move.numpy().astype(self.single.dt)
         bs, uav, trains, seg, prev, scale, t, done = self._state()
         # 1. trains

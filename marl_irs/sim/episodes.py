@@ -151,7 +151,8 @@ class EpisodeStarts:
         itself, or with ``action_base = "greedy"`` its residual over the greedy move."""
         if self.base_action is None:
             return move
-        return residual_for(self.base_action, torch.as_tensor(move, device=self.device))
+        move = torch.as_tensor(move, device=self.device)
+        return residual_for(self.base_action, move, self.cfg.residual_power)
 
     def _layout_scales(self, sc: Scenario) -> Tensor | None:
         """``[n]`` reward scales of the layouts being reset with ``reward_scale_of`` =

@@ -9,12 +9,13 @@ schedule), appends it to every agent's observation and moves each UAV by
 
     ``clip(g + RESIDUAL_GAIN * a, -1, 1)``  (then scaled and norm-clipped as any action, C6)
 
-for the agent's action ``a`` in ``[-1, 1]^3``. ``a = 0`` flies greedy; with the gain 2 every
-move in ``[-1, 1]^3`` is reachable from every ``g``. The policy learns where greedy's one-slot
-horizon is wrong (anticipating the trains, sharing them between UAVs) and keeps greedy's
-precision elsewhere. Controllers that choose moves themselves (greedy, static, the reference)
-are unaffected: their moves are mapped back by :func:`residual_for` (exact inverse on
-``[-1, 1]^3``).
+for the agent's action ``a`` in ``[-1, 1]^3`` (``EnvConfig.residual_power`` ``p > 1`` uses
+``sign(a) |a|^p`` instead of ``a``: finer corrections near greedy). ``a = 0`` flies greedy;
+with the gain 2 every move in ``[-1, 1]^3`` is reachable from every ``g``. The policy learns
+where greedy's one-slot horizon is wrong (anticipating the trains, sharing them between UAVs)
+and keeps greedy's precision elsewhere. Controllers that choose moves themselves (greedy,
+static, the reference) are unaffected: their moves are mapped back by :func:`residual_for`
+(exact inverse on ``[-1, 1]^3``).
 """
 
 from __future__ import annotations
@@ -41,19 +42,27 @@ def base_moves(cfg, bs_m: Tensor, uav_m: Tensor, trains, scale_bps: Tensor, posi
     return greedy_moves(cfg, bs_m, uav_m, tpos_m, scale_bps, method="fast")[0]
 
 
-def compose(base: Tensor, action: Tensor) -> Tensor:
-    """The move ``clip(base + RESIDUAL_GAIN * a, -1, 1)`` of residual actions ``a`` (NaN
-    counts as 0, values clipped to ``[-1, 1]`` first, as :func:`~marl_irs.geometry.move_uavs`
-    does with moves)."""
+def compose(base: Tensor, action: Tensor, power: float = 1.0) -> Tensor:
+    """The move ``clip(base + RESIDUAL_GAIN * sign(a) |a|^power, -1, 1)`` of residual actions
+    ``a`` (NaN counts as 0, values clipped to ``[-1, 1]`` first, as
+    :func:`~marl_irs.geometry.move_uavs` does with moves). ``power > 1`` makes small actions
+    finer corrections (``power = 3``: ``a = 0.1`` moves ``0.002 v_max dt`` off greedy) and
+    keeps every move reachable."""
     a = torch.nan_to_num(action.to(base.dtype), nan=0.0).clamp(-1.0, 1.0)
+    if power != 1.0:
+        a = a.sign() * a.abs().pow(power)
     return (base + RESIDUAL_GAIN * a).clamp(-1.0, 1.0)
 
 
-def residual_for(base: Tensor, move: Tensor) -> Tensor:
+def residual_for(base: Tensor, move: Tensor, power: float = 1.0) -> Tensor:
     """The residual action whose :func:`compose` with ``base`` is ``move`` (clipped to
-    ``[-1, 1]^3``, NaN as 0): ``(move - base) / RESIDUAL_GAIN``."""
+    ``[-1, 1]^3``, NaN as 0): ``sign(d) |d|^(1/power)`` of ``d = (move - base) /
+    RESIDUAL_GAIN``."""
     m = torch.nan_to_num(move.to(base.dtype), nan=0.0).clamp(-1.0, 1.0)
-    return (m - base) / RESIDUAL_GAIN
+    d = (m - base) / RESIDUAL_GAIN
+    if power != 1.0:
+        d = d.sign() * d.abs().pow(1.0 / power)
+    return d
 
 
 def with_base(obs: Any, base: Tensor | None) -> Any:
