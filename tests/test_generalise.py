@@ -329,3 +329,25 @@ def test_tiny_training_on_random_layouts_beats_the_random_policy_on_heldout(
     learned = ev["eval/heldout/policy/sum_min_rate_bps"]
     rand = ev["eval/heldout/random/sum_min_rate_bps"]
     assert learned > 3.0 * rand, (learned, rand)
+
+
+def test_meeting_layouts_mark_the_retimed_heldout_layouts_and_split_the_ratios() -> None:
+    import dataclasses
+
+    from marl_irs.config import EnvConfig
+    from marl_irs.evaluation.generalise import _by_timing, meeting_layouts
+    from marl_irs.scenario import sample_scenarios
+
+    base = EnvConfig(layout="random")
+    mixed = base.replace(train=dataclasses.replace(base.train, random_schedule="mixed"))
+    assert meeting_layouts(base, 20, 4242) is None
+    meet = meeting_layouts(mixed, 20, 4242)
+    sc = sample_scenarios(mixed, 20, torch.Generator().manual_seed(4242), torch.float64)
+    mid_s = sc.trains.cum_len[:, :, -1].gather(1, sc.trains.track_of) / 2.0
+    cross_m = (mid_s - sc.trains.s_m) * torch.sign(sc.trains.v_mps)
+    spread_m = (cross_m.max(-1).values - cross_m.min(-1).values).tolist()
+    assert 0 < sum(meet) < 20 and all(s <= 1200 + 1e-6 for s, m in zip(spread_m, meet) if m)
+    split = _by_timing([1.0, 0.5, 0.7, 0.9], [True, False, True, False])
+    assert split["heldout_meeting"]["mean"] == pytest.approx(0.85)
+    assert split["heldout_other"]["mean"] == pytest.approx(0.7)
+    assert _by_timing([1.0, 0.5], None) == {} and _by_timing([1.0, 0.5], [True, True]) == {}

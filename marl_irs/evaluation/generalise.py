@@ -64,6 +64,26 @@ def size_config(cfg: Any, n_uav: int, n_train: int, ev: Mapping) -> Any:
     return dataclasses.replace(cfg, env=env, eval=evc, seed=seed)
 
 
+def meeting_layouts(env: Any, layouts: int, scenario_seed: int) -> list[bool] | None:
+    """Which of the held-out random layouts have meeting trains: with
+    ``env.train.random_schedule = "mixed"`` the layouts whose train timings differ from the
+    ``uniform`` draw of the same seed (the other draws are shared), else ``None``."""
+    import torch
+
+    from marl_irs.scenario import sample_scenarios
+
+    if env.train.random_schedule != "mixed" or layouts <= 0:
+        return None
+    uniform = env.replace(train=dataclasses.replace(env.train, random_schedule="uniform"))
+    s_m = [
+        sample_scenarios(
+            e, layouts, torch.Generator().manual_seed(scenario_seed), torch.float64
+        ).trains.s_m
+        for e in (env, uniform)
+    ]
+    return (s_m[0] != s_m[1]).any(-1).tolist()
+
+
 def _transferable(cfg: Any) -> bool:
     return getattr(cfg.network, "arch", "mlp") == "set"
 
@@ -106,11 +126,24 @@ def evaluate_runs(
                     "train_size": list(trained),
                     "eval_size": [u, m],
                     "layouts": evaluator.per_layout,
+                    "meeting": meeting_layouts(
+                        ecfg.env, ecfg.eval.random_scenarios, ecfg.eval.scenario_seed
+                    ),
                     "uncertified": {c: sum(v.values()) for c, v in evaluator.uncertified.items()},
                     "metrics": metrics,
                 }
             )
     return rows
+
+
+def _by_timing(ratio: Sequence[float], meeting: Sequence[bool] | None) -> dict:
+    """The held-out mean ratio over the meeting layouts and over the others (``meeting``:
+    :func:`meeting_layouts`), where the set has both."""
+    if not meeting or all(meeting) or not any(meeting):
+        return {}
+    meet = [x for x, m in zip(ratio, meeting) if m]
+    other = [x for x, m in zip(ratio, meeting) if not m]
+    return {"heldout_meeting": mean_ci(meet).to_dict(), "heldout_other": mean_ci(other).to_dict()}
 
 
 def _ratios(rows: Mapping[str, Sequence[float]], num: str, den: str) -> list[float]:
@@ -141,6 +174,7 @@ def aggregate(rows: Sequence[dict]) -> list[dict]:
                     "beats_greedy": sum(a >= b for a, b in zip(held["policy"], held["greedy"])),
                     "n_layouts": len(ratio),
                     "uncertified": r["uncertified"],
+                    **_by_timing(ratio, r.get("meeting")),
                 }
             )
         first = rs[0]["layouts"]["heldout"]
@@ -154,6 +188,9 @@ def aggregate(rows: Sequence[dict]) -> list[dict]:
                 "seeds": seeds,
                 "heldout_over_seeds": pooled.to_dict(),
                 "greedy_over_reference": mean_ci(_ratios(first, "greedy", "reference")).to_dict(),
+                "greedy_by_timing": _by_timing(
+                    _ratios(first, "greedy", "reference"), rs[0].get("meeting")
+                ),
             }
         )
     return out
@@ -195,6 +232,36 @@ def generalise_report(table: Sequence[dict], command: str, header: str) -> str:
             f"| {ts} | {es} | all (per-layout mean over seeds) | {_ci(g['heldout_over_seeds'])}"
             f" | | | | | | |"
         )
+    split = [(g, s) for g in table for s in g["seeds"] if "heldout_meeting" in s]
+    if split:
+        lines += [
+            "",
+            "Held-out layouts by train timing (`random_schedule: mixed`): learned / reference"
+            " in %, mean [95 % interval over the layouts of each part]:",
+            "",
+            "| trained at | run at | seed | meeting layouts | other layouts |",
+            "|---|---|---|---|---|",
+        ]
+        for g, s in split:
+            lines.append(
+                "| {} x {} | {} x {} | {} | {} (n = {}) | {} (n = {}) |".format(
+                    *g["train_size"],
+                    *g["eval_size"],
+                    s["seed"],
+                    _ci(s["heldout_meeting"]),
+                    s["heldout_meeting"]["n"],
+                    _ci(s["heldout_other"]),
+                    s["heldout_other"]["n"],
+                )
+            )
+        for g in table:
+            gt = g.get("greedy_by_timing") or {}
+            if gt:
+                lines.append(
+                    "| greedy | {} x {} | | {} | {} |".format(
+                        *g["eval_size"], _ci(gt["heldout_meeting"]), _ci(gt["heldout_other"])
+                    )
+                )
     lines += [
         "",
         "Greedy / reference on the same held-out layouts (%, mean [95 % interval over layouts]): "
