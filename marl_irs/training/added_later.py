@@ -26,6 +26,9 @@ ADDED_LATER: dict[str, Any] = {
     "network.arch": "mlp",
     "device": "cpu",
     "env.reward_scale_of": "paper",
+    "env.train.random_schedule": "uniform",
+    "env.action_base": "none",
+    "env.residual_power": 1.0,
 }
 
 
