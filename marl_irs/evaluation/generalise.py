@@ -116,8 +116,11 @@ def evaluate_runs(
             if key not in evaluators:  # baselines (greedy, reference) planned once per size
                 log.info("planning the reference and greedy controllers at %d x %d", u, m)
                 cache = ev.get("baseline_cache")
-                evaluators[key] = Evaluator(ecfg, Path(cache) if cache else None)
-            evaluator = evaluators[key]
+                evaluators[key] = (
+                    Evaluator(ecfg, Path(cache) if cache else None),
+                    meeting_layouts(ecfg.env, ecfg.eval.random_scenarios, ecfg.eval.scenario_seed),
+                )
+            evaluator, meeting = evaluators[key]
             metrics, _ = evaluator.run(actor)
             rows.append(
                 {
@@ -126,9 +129,7 @@ def evaluate_runs(
                     "train_size": list(trained),
                     "eval_size": [u, m],
                     "layouts": evaluator.per_layout,
-                    "meeting": meeting_layouts(
-                        ecfg.env, ecfg.eval.random_scenarios, ecfg.eval.scenario_seed
-                    ),
+                    "meeting": meeting,
                     "uncertified": {c: sum(v.values()) for c, v in evaluator.uncertified.items()},
                     "metrics": metrics,
                 }
