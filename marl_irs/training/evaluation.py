@@ -170,14 +170,14 @@ class Evaluator:
         """The greedy and reference rollouts, from ``cache`` where it holds them."""
         from marl_irs.training import baseline_cache as bc
 
-        key = bc.cache_key(self.cfg) if cache is not None else ""
-        stored = bc.load_baselines(Path(cache), key) if cache is not None else None
-        if stored is not None:
-            runs, uncertified = stored
-            log.info("evaluation: greedy and reference rollouts from %s/%s.npz", cache, key)
-            self.baselines.update(runs)
-            self.uncertified.update(uncertified)
-            return
+        if cache is not None:
+            cache, key = Path(cache), bc.cache_key(self.cfg)
+            stored = bc.load_baselines(cache, key)
+            if stored is not None:
+                log.info("evaluation: greedy and reference rollouts from %s/%s.npz", cache, key)
+                self.baselines.update(stored[0])
+                self.uncertified.update(stored[1])
+                return
         # planned with the fast assignment, replayed (scored) with the eval assignment
         # greedy with the eval assignment: the reference's own greedy candidate, so the
         # reference is never below it on any layout
@@ -186,7 +186,7 @@ class Evaluator:
         if cache is not None:
             names = ("greedy", "reference")
             bc.save_baselines(
-                Path(cache),
+                cache,
                 key,
                 (
                     {n: self.baselines[n] for n in names},
