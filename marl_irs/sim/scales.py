@@ -4,7 +4,7 @@ config or one per layout (``EnvConfig.reward_scale_of``, docs/model.md "Reward s
 * ``paper`` (default): the static SU's mean R̄ on the config's paper layout, one constant
   (:func:`reward_scale`);
 * ``layout``: each layout's own static-SU mean R̄ (:func:`layout_scale`);
-* ``greedy``: each layout's greedy-lookahead mean R̄ (greedy_scale),
+* ``greedy``: each layout's greedy-lookahead mean R̄ (:func:`greedy_scale`),
   so that every layout's rewards sit near 1 per slot at greedy's level.
 """
 
