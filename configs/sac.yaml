@@ -48,6 +48,8 @@ optim:
   batch_size: 256         # transitions per gradient step
   updates_per_frame: 0.1   # gradient steps per collected env-step (UTD): 256 per batch of 2560
   max_grad_norm: 10.0     # gradient-norm clipping (0 = off)
+  action_l2: 0.0          # actor loss + this x mean squared deterministic action tanh(loc) (0 = off); with
+                          # env.action_base=greedy it keeps greedy's move unless the critics prefer another
 
 collector:
   total_frames: 200000    # env-steps in the whole run (~20k SAC updates)

@@ -159,6 +159,34 @@ def test_csv_logger_writes_scalars(tmp_path: Path) -> None:
     assert len(rows) >= 2  # one row per batch
 
 
+def test_action_l2_pulls_the_deterministic_action_towards_zero(tmp_path: Path) -> None:
+    """``optim.action_l2``: the logged mean ||tanh(loc)||^2 falls under a strong penalty and
+    ends well below the unpenalised actor's on the same seed (residual actions: greedy's move)."""
+
+    def logged(d: Path) -> list[float]:
+        f = next((d / "logs").rglob("action_l2.csv"))
+        return [float(r.split(",")[1]) for r in f.read_text().splitlines() if r.strip()]
+
+    run_train(
+        tmp_path / "pen",
+        "logger=csv",
+        "env.action_base=greedy",
+        "optim.action_l2=50",
+        "optim.lr_actor=0.01",
+    )
+    # a negligible penalty logs the same quantity without changing the learning
+    run_train(
+        tmp_path / "off",
+        "logger=csv",
+        "env.action_base=greedy",
+        "optim.action_l2=1e-9",
+        "optim.lr_actor=0.01",
+    )
+    pen, off = logged(tmp_path / "pen"), logged(tmp_path / "off")
+    assert len(pen) == len(off) >= 3
+    assert pen[-1] < 0.5 * pen[0] and pen[-1] < 0.3 * off[-1], (pen, off)
+
+
 def test_tensorboard_logger_writes_events(tmp_path: Path) -> None:
     d = tmp_path / "tb"
     run_train(d, "logger=tensorboard", "collector.total_frames=64")
@@ -222,6 +250,7 @@ def test_load_policy_reads_runs_saved_with_the_old_config_shape(
         ({"env": {"num_envs": 0}}, "env.num_envs"),
         ({"optim": {"gamma": 1.5}}, "optim.gamma"),
         ({"optim": {"lr_actor": -1.0}}, "optim.lr_actor"),
+        ({"optim": {"action_l2": -0.5}}, "optim.action_l2"),
         ({"network": {"activation": "gelu"}}, "network.activation"),
         ({"logger": {"backend": "mlflow"}}, "logger.backend"),
         ({"eval": {"assignment": "greedy"}}, "eval.assignment"),

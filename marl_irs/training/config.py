@@ -102,6 +102,10 @@ class OptimConfig:
     batch_size: int = 256  #: transitions per gradient step
     updates_per_frame: float = 0.1  #: gradient steps per collected env-step (UTD ratio)
     max_grad_norm: float = 10.0  #: gradient clipping (0 = off)
+    #: actor loss + ``action_l2`` x mean squared deterministic action ``tanh(loc)`` per UAV
+    #: (0 = off). With ``env.action_base=greedy`` it keeps the policy at greedy's move except
+    #: where the critics prefer another by more than the penalty
+    action_l2: float = 0.0
 
     def validate(self, p: str) -> None:
         for name in ("lr_actor", "lr_critic", "lr_alpha"):
@@ -113,6 +117,7 @@ class OptimConfig:
         _int(self, p, "batch_size", 1, 1_000_000)
         _real(self, p, "updates_per_frame", lo=0.0, hi=64.0, lo_open=True)
         _real(self, p, "max_grad_norm", lo=0.0, hi=1e6)
+        _real(self, p, "action_l2", lo=0.0, hi=1e6)
 
 
 @dataclass(frozen=True)
@@ -309,7 +314,7 @@ class TrainConfig:
             "backend": self.env_runtime.backend,
             "num_envs": self.env_runtime.num_envs,
             "network": network,
-            "optim": dataclasses.asdict(self.optim),
+            "optim": without_added_later("optim", dataclasses.asdict(self.optim)),
             "frames_per_batch": self.frames_per_batch,
             "buffer_capacity": self.buffer.capacity,
         }

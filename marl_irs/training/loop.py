@@ -54,7 +54,13 @@ from marl_irs.training.loggers import (
     make_logger,
     run_identity,
 )
-from marl_irs.training.modules import make_actor, make_critic, make_loss, make_optimizer
+from marl_irs.training.modules import (
+    action_l2,
+    make_actor,
+    make_critic,
+    make_loss,
+    make_optimizer,
+)
 from marl_irs.training.progress import Progress, eval_postfix
 from marl_irs.training.safe_io import NonFiniteError, check_finite, first_non_finite
 from marl_irs.training.signals import StopOnSignal
@@ -211,7 +217,13 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
                 if counters["frames"] >= cfg.collector.init_random_frames:
                     sums = dict.fromkeys(LOSS_TERMS, 0.0)
                     for _ in range(n_updates):
-                        out = loss(buffer.sample())
+                        sample = buffer.sample()
+                        out = loss(sample)
+                        if cfg.optim.action_l2 > 0:
+                            out["action_l2"] = action_l2(loss, sample)
+                            out["loss_actor"] = out["loss_actor"] + (
+                                cfg.optim.action_l2 * out["action_l2"]
+                            )
                         total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
                         if not bool(torch.isfinite(total)):
                             raise NonFiniteError(
@@ -228,8 +240,9 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
                         optimizer.step()
                         target_update.step()
                         counters["updates"] += 1
-                        for k in sums:
-                            sums[k] += float(out[k].detach())
+                        for k in out.keys():
+                            if k in sums or k == "action_l2":
+                                sums[k] = sums.get(k, 0.0) + float(out[k].detach())
                     train_metrics = {f"train/{k}": v / n_updates for k, v in sums.items()}
                 update_s = time.perf_counter() - t_batch
                 train_metrics.update(

@@ -152,3 +152,12 @@ def make_optimizer(loss: SACLoss, optim: OptimConfig) -> torch.optim.Adam:
             {"params": [loss.log_alpha], "lr": optim.lr_alpha},
         ]
     )
+
+
+def action_l2(loss: SACLoss, batch) -> torch.Tensor:
+    """Mean over the batch and the UAVs of ``||tanh(loc)||^2``, the squared deterministic
+    action of the current actor (``optim.action_l2``; differentiable in the actor's
+    parameters, as ``SACLoss`` calls its actor)."""
+    with loss.actor_network_params.to_module(loss.actor_network):
+        params = loss.actor_network.get_dist_params(batch.select(*loss.actor_network.in_keys))
+    return torch.tanh(params[GROUP, "loc"]).pow(2).sum(-1).mean()
