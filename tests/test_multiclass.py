@@ -13,7 +13,13 @@ import torch
 
 from marl_irs import assignment as A
 from marl_irs.assignment.classes import fast_factored
-from marl_irs.assignment.multiclass import class_bound_cpsat, class_lp_bound, class_segments
+from marl_irs.assignment.multiclass import (
+    class_bound_cpsat,
+    class_lp_bound,
+    class_segments,
+    element_dual_bound,
+    subclass_prices,
+)
 from marl_irs.channel import additive_weight_factors, element_weights, served_weight
 from marl_irs.envs import build_config
 from marl_irs.sim import Simulator, channel_weights
@@ -82,9 +88,51 @@ def test_class_model_bound_is_valid(sizes, m):
             assert status == "OPTIMAL"
             assert bound >= opt * (1 - 1e-12)
             assert (counts.sum(1) == np.array(sizes)).all()
-            # its LP relaxation's dual bound too (no search), and it is not below CP-SAT's
-            lp = class_lp_bound(w, starts, k0, w.sum(0).min())
-            assert lp >= opt * (1 - 1e-12) and lp >= bound * (1 - 1e-9)
+            # its LP relaxation's dual bound too (no search; also priced element by element,
+            # which can fall below the class model's, never below the optimum)
+            ub = w.sum(0).min()
+            assert class_lp_bound(w, starts, k0, ub) >= opt * (1 - 1e-12)
+        for depth in (0, 1, 2):  # the element LP at sub-class prices, and at random prices
+            lam = subclass_prices(w, starts, ub, depth)
+            assert lam.min() >= 0 and lam.sum() == pytest.approx(1.0)
+            assert element_dual_bound(w, lam, ub) >= opt * (1 - 1e-12)
+        assert element_dual_bound(w, rng.random(m), opt) >= opt * (1 - 1e-12)
+
+
+def element_lp_optimum(w: np.ndarray) -> float:
+    """The LP relaxation of eq. 9 element by element, by GLOP."""
+    from ortools.linear_solver import pywraplp
+
+    n, m = w.shape
+    lp = pywraplp.Solver.CreateSolver("GLOP")
+    x = [[lp.NumVar(0, 1, "") for _ in range(m)] for _ in range(n)]
+    z = lp.NumVar(0, lp.infinity(), "z")
+    for i in range(n):
+        lp.Add(sum(x[i]) == 1)
+    for j in range(m):
+        lp.Add(sum(float(w[i, j]) * x[i][j] for i in range(n)) >= z)
+    lp.Maximize(z)
+    assert lp.Solve() == pywraplp.Solver.OPTIMAL
+    return z.solution_value()
+
+
+def test_subclass_prices_approach_the_element_lp():
+    """Widely spread classes: the element LP bound at the class means' prices is above the
+    element LP's optimum (GLOP), sub-classes bring it down to within 0.2 % of it (from 1.1 %),
+    and the class model's own bound (CP-SAT, integer), which lets trains share a class's best
+    elements, stays above 1 %."""
+    rng = np.random.default_rng(3)
+    sizes, m = (60, 60, 60), 4
+    w = class_instance(rng, sizes, m, 0.3)
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    ub = w.sum(0).min()
+    lp = element_lp_optimum(w)
+    b = [element_dual_bound(w, subclass_prices(w, starts, ub, d), ub) for d in (0, 2, 4)]
+    assert all(v >= lp * (1 - 1e-9) for v in b)
+    assert b[2] <= lp * (1 + 2e-3) < b[0]
+    k0 = np.stack([rng.multinomial(c, np.ones(m) / m) for c in sizes])
+    cls, _, status = class_bound_cpsat(w, starts, k0, lp * 0.9, ub, 0.0, 5.0, np.inf, 0)
+    assert status == "OPTIMAL" and cls > lp * 1.01, (cls / lp, b[2] / lp)
 
 
 def test_class_segments_follow_the_uavs():

@@ -137,7 +137,6 @@ def test_readme_commands_run_with_a_tiny_budget(tmp_path: Path) -> None:
     assert len(ran) >= 6, ran
 
 
-
 def test_ray_launcher_sweeps_on_a_local_instance(tmp_path: Path) -> None:
     """README's local Ray sweep (two seeds, ``hydra/launcher=ray`` on a local Ray instance of
     2 CPUs) with the tiny budget: both runs finish, each with its own seed."""

@@ -38,7 +38,9 @@ from marl_irs.assignment.multiclass import (
     class_counts_of,
     class_lp_bound,
     class_segments,
+    element_dual_bound,
     realize_class_counts,
+    subclass_prices,
 )
 from marl_irs.assignment.refine import fast_batched, fast_price
 
@@ -47,6 +49,10 @@ CPSAT_MAX_PAIRS = 2_000
 #: ``exact``: from this many elements on, the LP bound comes from :func:`lp_newton` (smoothed
 #: trust-region Newton on the dual) instead of the subgradient steps of :func:`lp_bound`.
 LP_NEWTON_MIN_N = 2_000
+#: the class stage's element-LP bound (:func:`.multiclass.element_dual_bound`) at the prices of
+#: each class split into ``2**d`` sub-classes, for ``d`` in turn until it certifies: the class
+#: means first (~0.5 ms at 4 x 1,024 x 8), then 4 parts per class (~3 ms)
+SUBCLASS_DEPTHS = (0, 2)
 #: default deterministic budget of each CP-SAT stage of ``exact`` (CP-SAT deterministic
 #: seconds, ``max_deterministic_time``): machine-independent, unlike a wall-clock limit
 DEFAULT_WORK_LIMIT = 5.0
@@ -95,6 +101,12 @@ def _class_stage(
         # the class model's LP bound first (valid, ~10 µs): it certifies where the class
         # model is nearly integral (large classes); CP-SAT otherwise
         blp = class_lp_bound(w, starts, k0, ub)
+        if rnd == 0:  # the element LP at sub-class prices: the within-class spread
+            for depth in SUBCLASS_DEPTHS:
+                if lb >= min(ub, blp) * (1.0 - tol):
+                    break
+                lam = subclass_prices(w, starts, min(ub, blp), depth)
+                blp = min(blp, element_dual_bound(w, lam, min(ub, blp)))
         info["class_lp_bound"] = min(blp, info.get("class_lp_bound", math.inf))
         ub = min(ub, blp)
         if lb >= ub * (1.0 - tol):

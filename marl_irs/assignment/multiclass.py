@@ -103,7 +103,62 @@ def class_lp_bound(w: np.ndarray, starts: np.ndarray, k0: np.ndarray, ub: float)
         lam,
     )
     bound = float(lam @ off + sizes @ (tang_d * lam).max(1))
-    return bound * (1.0 + BOUND_SLACK)
+    return min(bound * (1.0 + BOUND_SLACK), element_dual_bound(w, lam, ub))
+
+
+def element_dual_bound(w: np.ndarray, lam: np.ndarray, ub: float) -> float:
+    """The LP (Lagrangian) bound of eq. 9 at the prices ``lam [M] >= 0``: every assignment has
+    ``Z <= sum_m lam_m L_m / sum_m lam_m <= sum_n max_m lam_m min(w[n, m], ub) / sum_m lam_m``
+    element by element (so, unlike the class model, no two trains share an element's weight).
+    Capping at a known bound ``ub >= Z*`` leaves ``Z*`` unchanged (see
+    :func:`class_bound_cpsat`) and tightens the sum where one element outweighs a train's
+    need. Float64, inflated by ``BOUND_SLACK``; ``inf`` for prices that are all zero."""
+    tot = float(lam.sum())
+    if not tot > 0:
+        return math.inf
+    return float((np.minimum(w, ub) * (lam / tot)).max(1).sum()) * (1.0 + BOUND_SLACK)
+
+
+def _halves(idx: np.ndarray, logw: np.ndarray, depth: int, out: list) -> None:
+    """Split the elements ``idx`` in two halves along the principal direction of their log
+    weights (centred), ``depth`` times (so ``2**depth`` parts); appended to ``out``."""
+    if depth == 0 or idx.size < 2:
+        out.append(idx)
+        return
+    x = logw[idx] - logw[idx].mean(0)
+    proj = x @ np.linalg.svd(x, full_matrices=False)[2][0]
+    o = np.argsort(proj, kind="stable")
+    h = idx.size // 2
+    _halves(idx[o[:h]], logw, depth - 1, out)
+    _halves(idx[o[h:]], logw, depth - 1, out)
+
+
+def subclass_prices(w: np.ndarray, starts: np.ndarray, ub: float, depth: int) -> np.ndarray:
+    """Prices ``lam [M]`` (sum 1) for :func:`element_dual_bound`: the dual prices of the LP of
+    the class counts (:func:`.class_lp.lp_counts`, no offsets) on the mean weights (capped at
+    ``ub``) of each class split into ``2**depth`` sub-classes of alike elements
+    (:func:`_halves`). The bound at these prices is valid whatever they are; the finer the
+    sub-classes, the closer it comes to the element LP's optimum (the within-class spread
+    is what the class model cannot see)."""
+    wc = np.minimum(w, ub)
+    logw = np.log(np.maximum(wc, np.finfo(np.float64).tiny))
+    parts: list = []
+    for c in range(starts.size - 1):
+        _halves(np.arange(starts[c], starts[c + 1]), logw, depth, parts)
+    h = np.stack([wc[i].mean(0) for i in parts])
+    g, m = h.shape
+    lam = np.zeros(m)
+    lp_counts(
+        h,
+        np.array([i.size for i in parts], dtype=np.float64),
+        np.zeros(m),
+        np.zeros((m + g, m + g)),
+        np.zeros(m + g),
+        np.zeros(m + g, dtype=np.int64),
+        np.zeros((g, m)),
+        lam,
+    )
+    return lam
 
 
 def class_bound_cpsat(
