@@ -18,7 +18,7 @@ def _one_torch_thread():
 
 @pytest.fixture(autouse=True, scope="session")
 def _compiled_kernels_warm():
-    """Compile the numba class-count kernels (marl_irs.assignment.class_kernels, class_lp) for
+    """Compile the numba kernels (marl_irs.assignment.class_kernels, class_lp, search_kernel) for
     both float dtypes once, before any test: on a fresh checkout (no numba cache) the first
     call compiles for seconds, which would otherwise land inside a timed solver call (a test
     with a wall-clock ``time_limit_s``)."""
@@ -39,4 +39,7 @@ def _compiled_kernels_warm():
             [1.0, 1.3, 0.7]
         )
         solve(w.to(dt), "exact")
+    from marl_irs.assignment.heuristics import local_search  # its compiled steps
+
+    local_search(rng.random((8, 3)), np.zeros(8, dtype=np.int64), np.inf, np.inf)
     yield

@@ -4,11 +4,13 @@ the realisation of the counting bound's counts and the local search (moves and s
 from __future__ import annotations
 
 import heapq
+import math
 import time
 
 import numpy as np
 
 from marl_irs.assignment.base import served_by_train
+from marl_irs.assignment.search_kernel import search_steps
 
 
 def greedy_pick(w: np.ndarray, order: np.ndarray) -> np.ndarray:
@@ -78,60 +80,22 @@ def local_search(
     A move gives element ``a`` of train ``j`` to the worst train ``m0``; a swap also gives an
     element ``b`` of ``m0`` back to ``j``. Accepted when both new sums exceed the old minimum,
     which strictly improves the sorted vector of served weights, so the search terminates.
-    Swap candidates are, per partner train, the ``k_swap`` elements of best ratio.
+    Swap candidates are, per partner train, the ``k_swap`` elements of best ratio. At most
+    ``max_iter`` steps; a finite ``deadline`` (``time.perf_counter()``) is checked every 8.
     """
-    n, m = w.shape
-    t = t.copy()
-    served = served_by_train(w, t)
-    ar = np.arange(n)
-    own = w[ar, t]
-    for it in range(max_iter):
-        m0 = int(np.argmin(served))
-        z = served[m0]
-        if z >= target:
+    t = np.ascontiguousarray(t, dtype=np.int64).copy()
+    w = np.ascontiguousarray(w, dtype=np.float64)
+    served = served_by_train(w, t).astype(np.float64)
+    own = w[np.arange(w.shape[0]), t]
+    # the compiled steps (:mod:`.search_kernel`), in chunks between clock checks where a
+    # deadline is set (none by default: deterministic)
+    chunk = max_iter if deadline == math.inf else 8
+    done = 0
+    while done < max_iter:
+        steps = min(chunk, max_iter - done)
+        if search_steps(w, t, served, own, float(target), steps, k_swap):
             break
-        if (it & 7) == 7 and time.perf_counter() > deadline:
+        done += steps
+        if time.perf_counter() > deadline:
             break
-        in0 = t == m0
-        # moves
-        val = np.minimum(served[t] - own, z + w[:, m0])
-        val[in0] = -np.inf
-        a = int(np.argmax(val))
-        best, move = val[a], (a, -1)
-        # swaps, per partner train j, among ratio-ranked candidates
-        b_idx = np.flatnonzero(in0)
-        if b_idx.size:
-            for j in range(m):
-                if j == m0:
-                    continue
-                a_idx = np.flatnonzero(t == j)
-                if a_idx.size == 0:
-                    continue
-                if a_idx.size > k_swap:
-                    r = w[a_idx, m0] / np.maximum(w[a_idx, j], 1e-300)
-                    a_idx = a_idx[np.argpartition(-r, k_swap - 1)[:k_swap]]
-                bj = b_idx
-                if bj.size > k_swap:
-                    r = w[bj, j] / np.maximum(w[bj, m0], 1e-300)
-                    bj = bj[np.argpartition(-r, k_swap - 1)[:k_swap]]
-                s0 = z + w[a_idx, m0][:, None] - w[bj, m0][None, :]
-                sj = served[j] - w[a_idx, j][:, None] + w[bj, j][None, :]
-                v = np.minimum(s0, sj)
-                k = int(np.argmax(v))
-                ka, kb = divmod(k, bj.size)
-                if v[ka, kb] > best:
-                    best, move = v[ka, kb], (int(a_idx[ka]), int(bj[kb]))
-        if not best > z * (1.0 + 4e-16) or not best > z:
-            break
-        a, b = move
-        j = t[a]
-        served[j] -= w[a, j]
-        served[m0] += w[a, m0]
-        t[a] = m0
-        own[a] = w[a, m0]
-        if b >= 0:
-            served[m0] -= w[b, m0]
-            served[j] += w[b, j]
-            t[b] = j
-            own[b] = w[b, j]
     return t
