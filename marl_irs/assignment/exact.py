@@ -53,6 +53,9 @@ LP_NEWTON_MIN_N = 2_000
 #: each class split into ``2**d`` sub-classes, for ``d`` in turn until it certifies: the class
 #: means first (~0.5 ms at 4 x 1,024 x 8), then 4 parts per class (~3 ms)
 SUBCLASS_DEPTHS = (0, 2)
+#: sub-classes only where the classes have this many elements on average (with fewer, the
+#: integrality of the counts, not the spread, is what the LP misses: ~1.5 ms for nothing)
+SUBCLASS_MIN_SIZE = 256
 #: default deterministic budget of each CP-SAT stage of ``exact`` (CP-SAT deterministic
 #: seconds, ``max_deterministic_time``): machine-independent, unlike a wall-clock limit
 DEFAULT_WORK_LIMIT = 5.0
@@ -103,7 +106,7 @@ def _class_stage(
         blp = class_lp_bound(w, starts, k0, ub)
         if rnd == 0:  # the element LP at sub-class prices: the within-class spread
             for depth in SUBCLASS_DEPTHS:
-                if lb >= min(ub, blp) * (1.0 - tol):
+                if lb >= min(ub, blp) * (1.0 - tol) or (depth and n < SUBCLASS_MIN_SIZE * g):
                     break
                 lam = subclass_prices(w, starts, min(ub, blp), depth)
                 blp = min(blp, element_dual_bound(w, lam, min(ub, blp)))
