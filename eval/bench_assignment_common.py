@@ -82,9 +82,7 @@ def random_weights(n: int, m: int, seed: int) -> np.ndarray:
 # ----------------------------------------------------------------------------------------
 # reference solvers
 # ----------------------------------------------------------------------------------------
-def cpsat_plain(
-    w: np.ndarray, time_limit_s: float
-) -> tuple[np.ndarray | None, float, float, str]:
+def cpsat_plain(w: np.ndarray, time_limit_s: float) -> tuple[np.ndarray | None, float, float, str]:
     """Plain per-element CP-SAT: booleans x[n, m], exactly one per element, Z <= sum_n W x.
 
     Weights are scaled to integers ``W = floor(s w) + 1`` with ``s = 1e9 / Z_eq``, ``Z_eq =

@@ -49,9 +49,7 @@ def uav_matrix(
         for u, m in cases:
             for b in sizes:
                 rows.append(bench_batched(b, u, "fast", False, min_s, max_steps, m, max_s))
-            rows.append(
-                bench_parallel(u, "fast", False, min_s, max_steps, n_train=m, max_s=max_s)
-            )
+            rows.append(bench_parallel(u, "fast", False, min_s, max_steps, n_train=m, max_s=max_s))
     finally:
         torch.set_num_threads(threads)
     return rows
@@ -67,8 +65,10 @@ def uav_matrix_table(rows: list[dict]) -> str:
     ]
     for r in rows:
         tgt = UAV_TARGETS.get((r["U"], r["M"], r["B"]))
-        met = "-" if tgt is None else f">= {tgt:,.0f}: " + (
-            "met" if r["env_steps_per_s"] >= tgt else "NOT met"
+        met = (
+            "-"
+            if tgt is None
+            else f">= {tgt:,.0f}: " + ("met" if r["env_steps_per_s"] >= tgt else "NOT met")
         )
         out.append(
             f"| {r['U']} x {r['M']} | {r['front_end']} | {r['B']} | {r['executor']} "
