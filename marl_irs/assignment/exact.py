@@ -106,10 +106,10 @@ def _class_stage(
         blp = class_lp_bound(w, starts, k0, ub)
         if rnd == 0:  # the element LP at sub-class prices: the within-class spread
             for depth in SUBCLASS_DEPTHS:
-                if lb >= min(ub, blp) * (1.0 - tol) or (depth and n < SUBCLASS_MIN_SIZE * g):
+                cap = min(ub, blp)
+                if lb >= cap * (1.0 - tol) or (depth and n < SUBCLASS_MIN_SIZE * g):
                     break
-                lam = subclass_prices(w, starts, min(ub, blp), depth)
-                blp = min(blp, element_dual_bound(w, lam, min(ub, blp)))
+                blp = min(blp, element_dual_bound(w, subclass_prices(w, starts, cap, depth), cap))
         info["class_lp_bound"] = min(blp, info.get("class_lp_bound", math.inf))
         ub = min(ub, blp)
         if lb >= ub * (1.0 - tol):

@@ -87,21 +87,10 @@ def class_lp_bound(w: np.ndarray, starts: np.ndarray, k0: np.ndarray, ub: float)
     ``m``, ``C_m = sum_g c[g, m]``). ``lam``: the LP's dual prices (revised simplex,
     :func:`.class_lp.lp_counts`); the bound is that expression evaluated in float64 and
     inflated by ``BOUND_SLACK`` (so valid whatever the simplex's rounding)."""
-    g, m = k0.shape
     tang_c, tang_d = _tangents(w, starts, k0, ub)
     off = tang_c.sum(0)
     sizes = np.diff(starts).astype(np.float64)
-    lam = np.zeros(m)
-    lp_counts(
-        tang_d.copy(),  # scaled in place
-        sizes,
-        off,
-        np.zeros((m + g, m + g)),
-        np.zeros(m + g),
-        np.zeros(m + g, dtype=np.int64),
-        np.zeros((g, m)),
-        lam,
-    )
+    lam = _lp_prices(tang_d, sizes, off)
     bound = float(lam @ off + sizes @ (tang_d * lam).max(1))
     return min(bound * (1.0 + BOUND_SLACK), element_dual_bound(w, lam, ub))
 
@@ -146,12 +135,20 @@ def subclass_prices(w: np.ndarray, starts: np.ndarray, ub: float, depth: int) ->
     for c in range(starts.size - 1):
         _halves(np.arange(starts[c], starts[c + 1]), logw, depth, parts)
     h = np.stack([wc[i].mean(0) for i in parts])
+    sizes = np.array([i.size for i in parts], dtype=np.float64)
+    return _lp_prices(h, sizes, np.zeros(h.shape[1]))
+
+
+def _lp_prices(h: np.ndarray, sizes: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """The train rows' dual prices ``lam [M]`` (sum 1) of the class-count LP with weights
+    ``h [G, M]``, class sizes ``sizes [G]`` and offsets ``off [M]`` (:func:`.class_lp.lp_counts`,
+    on a copy of ``h``: it scales its input in place)."""
     g, m = h.shape
     lam = np.zeros(m)
     lp_counts(
-        h,
-        np.array([i.size for i in parts], dtype=np.float64),
-        np.zeros(m),
+        h.copy(),
+        sizes,
+        off,
         np.zeros((m + g, m + g)),
         np.zeros(m + g),
         np.zeros(m + g, dtype=np.int64),

@@ -192,6 +192,8 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
 
     # ---------------------------------------------------------------- loop
     n_updates = max(1, round(cfg.frames_per_batch * cfg.optim.updates_per_frame))
+    # the logged loss terms, and the action penalty where it is on (optim.action_l2)
+    loss_terms = LOSS_TERMS + (("action_l2",) if cfg.optim.action_l2 > 0 else ())
     t_start = time.perf_counter() - counters["wall_s"]
     batches_this_process = 0
     saved_at = -1  # the batch of the newest checkpoint this process wrote
@@ -215,7 +217,7 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
 
                 train_metrics: dict[str, float] = {}
                 if counters["frames"] >= cfg.collector.init_random_frames:
-                    sums = dict.fromkeys(LOSS_TERMS, 0.0)
+                    sums = dict.fromkeys(loss_terms, 0.0)
                     for _ in range(n_updates):
                         sample = buffer.sample()
                         out = loss(sample)
@@ -240,9 +242,8 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
                         optimizer.step()
                         target_update.step()
                         counters["updates"] += 1
-                        for k in out.keys():
-                            if k in sums or k == "action_l2":
-                                sums[k] = sums.get(k, 0.0) + float(out[k].detach())
+                        for k in sums:
+                            sums[k] += float(out[k].detach())
                     train_metrics = {f"train/{k}": v / n_updates for k, v in sums.items()}
                 update_s = time.perf_counter() - t_batch
                 train_metrics.update(
