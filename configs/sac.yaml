@@ -75,6 +75,11 @@ eval:
   figure: true            # trajectory figure at each evaluation (PNG + wandb/tensorboard image)
   reference: false        # score each layout (paper + held-out) against its own reference planner and greedy:
                           # eval/<set>/reference_fraction, eval/<set>/over_greedy; per-layout values in summary.json
+  greedy_assignment: null # assignment the greedy controller (and the reference's greedy candidate) plans with: null =
+                          # eval.assignment | fast (as the residual base plans; far cheaper with several UAVs). Scored
+                          # with eval.assignment either way
+  reference_starts: all   # starts of the several-UAV reference's best response: all (hover, SU, greedy) | greedy
+                          # (greedy's only, 4-5x cheaper; the others never won on the 7 layouts measured)
 
 checkpoint:
   every_batches: 50       # periodic checkpoints (0 = final only; SIGINT/SIGTERM always save one)

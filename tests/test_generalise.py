@@ -119,6 +119,81 @@ def test_baseline_cache_replays_the_reference_without_planning_it(
     assert baseline_cache.load_baselines(tmp_path, baseline_cache.cache_key(cfg)) is None
 
 
+def test_greedy_planned_with_fast_is_scored_with_the_eval_assignment(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``eval.greedy_assignment = "fast"``: the greedy baseline flies the moves the fast
+    lookahead chooses, its R̄(k) are the evaluation assignment's (``exact``) on those
+    positions, and the reference (whose greedy candidate plans the same way) stays >= greedy
+    on every layout; the option is its own cache entry and a bad value is refused."""
+    import dataclasses
+
+    from marl_irs.controllers import GreedyController, baselines, replay_value, rollout
+    from marl_irs.training import baseline_cache
+
+    methods = []  # the assignment of every lookahead the greedy controller plans
+
+    def recorded(*args, **kw):
+        methods.append(args[5] if len(args) > 5 else kw.get("method"))
+        return greedy_moves(*args, **kw)
+
+    greedy_moves = baselines.greedy_moves
+    monkeypatch.setattr(baselines, "greedy_moves", recorded)
+    kw = {"reference": True, "assignment": "exact", "random_scenarios": 2}
+    cfg = train_config_from_dict(_tiny(greedy_assignment="fast", **kw))
+    cfg = dataclasses.replace(cfg, env=cfg.env.replace(n_uav=2))
+    evaluator = Evaluator(cfg)
+    assert methods and set(methods) == {"fast"}  # the baseline's and the reference's greedy
+    greedy, ref = evaluator.baselines["greedy"], evaluator.baselines["reference"]
+    seed = cfg.eval.scenario_seed
+    for where, sim in evaluator.sims.items():
+        n = sim.bs.shape[0]
+        # the moves of the greedy controller on a fast-assignment copy of the set
+        fast = Simulator(sim.cfg.replace(assignment="fast"), n, seed=seed)
+        planned = rollout(fast, GreedyController(), seed=seed)
+        assert torch.equal(greedy[where].positions, planned.positions)
+        # scored with exact: each layout's value is an exact replay of those positions
+        again = Simulator(sim.cfg, n, seed=seed)
+        again.reset(seed=seed)
+        for b in range(n):
+            value, _ = replay_value(again, b, planned.positions[:, b].double())
+            assert float(greedy[where].objective[b]) == pytest.approx(value, rel=1e-6)
+        assert torch.all(ref[where].objective >= greedy[where].objective * (1 - 1e-9))
+    plain = dataclasses.replace(train_config_from_dict(_tiny(**kw)), env=cfg.env)
+    assert baseline_cache.cache_key(plain) != baseline_cache.cache_key(cfg)
+    with pytest.raises(ConfigError, match="eval.greedy_assignment"):
+        train_config_from_dict(_tiny(greedy_assignment="equal"))
+
+
+def test_reference_from_greedy_only_starts_best_response_from_greedy() -> None:
+    """``eval.reference_starts = "greedy"``: the several-UAV reference tries best response from
+    greedy's trajectory only (no hover / SU candidates), still >= greedy; its own cache entry."""
+    import dataclasses
+
+    from marl_irs.controllers import GreedyController, rollout
+    from marl_irs.training import baseline_cache
+    from marl_irs.training.config import REFERENCE_STARTS
+    from marl_irs.training.evaluation import reference_controller
+
+    cfg = train_config_from_dict(_tiny(reference=True, assignment="fast"))
+    cfg = dataclasses.replace(cfg, env=cfg.env.replace(n_uav=2))
+    rcfg = eval_config(cfg.env, cfg.eval, "random")
+    seed = cfg.eval.scenario_seed
+    runs = {}
+    for starts in ("all", "greedy"):
+        ctrl = reference_controller(None, REFERENCE_STARTS[starts])
+        runs[starts] = rollout(Simulator(rcfg, 2, seed=seed), ctrl, seed=seed)
+        tried = {n.split("+")[0] for plan in ctrl.plans.values() for n in plan.candidates}
+        want = {"greedy", "br:greedy"} | ({"br:hover", "br:su"} if starts == "all" else set())
+        assert tried == want
+    greedy = rollout(Simulator(rcfg, 2, seed=seed), GreedyController(), seed=seed)
+    assert torch.all(runs["greedy"].objective >= greedy.objective * (1 - 1e-9))
+    other = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, reference_starts="greedy"))
+    assert baseline_cache.cache_key(other) != baseline_cache.cache_key(cfg)
+    with pytest.raises(ConfigError, match="eval.reference_starts"):
+        train_config_from_dict(_tiny(reference_starts="hover"))
+
+
 class _HoverActor(torch.nn.Module):
     """A stand-in actor that outputs zeros (hover): a fixed policy to score."""
 

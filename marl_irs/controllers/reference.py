@@ -334,6 +334,7 @@ def plan_reference(
     polish: bool = True,
     rounds: int = 10,
     starts: tuple[str, ...] = ("hover", "su", "greedy"),
+    greedy_method: str | None = None,
 ) -> ReferencePlan:
     """The reference trajectory of env ``b`` from its current slot (module docstring).
 
@@ -344,12 +345,14 @@ def plan_reference(
     :class:`GreedyController`'s); the best of these and greedy is refined (as in
     :func:`plan_strong_dp`). Every candidate is scored by :func:`replay_value`; the result is
     the best (the earlier on ties). Deterministic for a given simulator state.
+    ``greedy_method``: the assignment the greedy candidate plans its lookahead with (None: the
+    simulator's); it is scored, as every candidate, with the simulator's.
     """
     unknown = sorted(set(starts) - {"hover", "su", "greedy"})
     if unknown or not starts:
         raise ValueError(f"starts = {starts!r}: choose a non-empty subset of hover, su, greedy")
     t0 = time.perf_counter()
-    greedy_m, greedy_rbar, greedy_value = _fly(sim, b, GreedyController())
+    greedy_m, greedy_rbar, greedy_value = _fly(sim, b, GreedyController(greedy_method))
     greedy_s = time.perf_counter() - t0
     if sim.n_uav == 1:
         kw = {"refine": refine, "refine_kw": refine_kw, "polish": polish}

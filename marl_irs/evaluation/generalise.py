@@ -55,6 +55,8 @@ def size_config(cfg: Any, n_uav: int, n_train: int, ev: Mapping) -> Any:
         assignment=str(ev.get("assignment", "exact")),
         rel_gap=float(ev.get("rel_gap", 1e-3)),
         work_limit=ev.get("work_limit"),
+        greedy_assignment=ev.get("greedy_assignment"),
+        reference_starts=str(ev.get("reference_starts", "all")),
         time_limit_s=None,
         oracle=False,
         figure=False,

@@ -30,6 +30,8 @@ ADDED_LATER: dict[str, Any] = {
     "env.action_base": "none",
     "env.residual_power": 1.0,
     "optim.action_l2": 0.0,
+    "eval.greedy_assignment": None,
+    "eval.reference_starts": "all",
 }
 
 

@@ -47,6 +47,8 @@ EVAL_FIELDS = (
     "rel_gap",
     "time_limit_s",
     "work_limit",
+    "greedy_assignment",
+    "reference_starts",
 )
 
 

@@ -174,6 +174,16 @@ class EvalConfig:
     #: layouts of policy / reference) and ``eval/<set>/over_greedy``; the per-layout values go
     #: to ``summary.json``'s ``layouts``
     reference: bool = False
+    #: assignment the greedy controller plans its one-step lookahead with (and the reference
+    #: planner's greedy candidate): None = ``assignment`` (the default); ``"fast"`` = the
+    #: fast assignment, as the residual action base and the greedy reward scale plan (with
+    #: several UAVs far cheaper: 0.09 s against 3.6 s per slot at 4 x 8). Every trajectory is
+    #: still scored with ``assignment``
+    greedy_assignment: str | None = None
+    #: starts of the several-UAV reference's best response: ``"all"`` (hovering, the SU
+    #: trajectory, greedy's; the default) or ``"greedy"`` (greedy's only: 4-5x cheaper; the
+    #: other two never won on the 7 layouts measured, docs/results_reference.md)
+    reference_starts: str = "all"
 
     def validate(self, p: str) -> None:
         _int(self, p, "every_batches", 0, 1e9)
@@ -185,6 +195,9 @@ class EvalConfig:
             if getattr(self, name) is not None:
                 _real(self, p, name, lo=0.0, hi=1e6, lo_open=True)
         _bool(self, p, "oracle", "figure", "reference")
+        if self.greedy_assignment is not None:
+            check_choice(f"{p}.greedy_assignment", self.greedy_assignment, ("exact", "fast"))
+        check_choice(f"{p}.reference_starts", self.reference_starts, tuple(REFERENCE_STARTS))
 
 
 @dataclass(frozen=True)
@@ -322,6 +335,9 @@ class TrainConfig:
             :16
         ]
 
+
+#: ``EvalConfig.reference_starts`` -> the best-response starts of the several-UAV reference
+REFERENCE_STARTS = {"all": ("hover", "su", "greedy"), "greedy": ("greedy",)}
 
 _SECTIONS = {
     "network": NetworkConfig,

@@ -48,7 +48,7 @@ from marl_irs.controllers import (
 )
 from marl_irs.envs import GROUP
 from marl_irs.sim import Simulator
-from marl_irs.training.config import EvalConfig, TrainConfig
+from marl_irs.training.config import REFERENCE_STARTS, EvalConfig, TrainConfig
 
 log = logging.getLogger(__name__)
 
@@ -181,8 +181,11 @@ class Evaluator:
         # planned with the fast assignment, replayed (scored) with the eval assignment
         # greedy with the eval assignment: the reference's own greedy candidate, so the
         # reference is never below it on any layout
-        self.baselines["greedy"] = self.run_controller(GreedyController())
-        self.baselines["reference"] = self.run_controller(reference_controller(), "reference")
+        ev = self.cfg.eval
+        plan = ev.greedy_assignment  # greedy's lookahead (None: the eval's)
+        self.baselines["greedy"] = self.run_controller(GreedyController(plan))
+        reference = reference_controller(plan, REFERENCE_STARTS[ev.reference_starts])
+        self.baselines["reference"] = self.run_controller(reference, "reference")
         if cache is not None:
             names = ("greedy", "reference")
             bc.save_baselines(
@@ -295,13 +298,17 @@ def layout_ratios(table: dict[str, dict[str, list[float]]]) -> dict[str, float]:
     return out
 
 
-def reference_controller() -> Controller:
+def reference_controller(
+    greedy_method: str | None = None, starts: tuple[str, ...] = REFERENCE_STARTS["all"]
+) -> Controller:
     """The per-layout reference of the evaluation
     (:class:`marl_irs.controllers.ReferenceController`: the strengthened DP for one UAV,
     iterated best response for several; never below greedy), without the ``exact`` polish of
     the refined path (it adds a median 0.05 % for 10-25 s per one-UAV layout,
-    docs/results_reference.md)."""
-    return ReferenceController(polish=False)
+    docs/results_reference.md). ``greedy_method``: the assignment its greedy candidate plans
+    with (``eval.greedy_assignment``; None: the simulator's); ``starts``: the best-response
+    starts of several UAVs (``eval.reference_starts``)."""
+    return ReferenceController(polish=False, greedy_method=greedy_method, starts=starts)
 
 
 def trajectory_figure(sim: Simulator, runs: dict[str, RolloutResult]) -> np.ndarray:
