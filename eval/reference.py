@@ -7,6 +7,8 @@ evaluation), its ratio to greedy and its seconds
 
     OMP_NUM_THREADS=1 python eval/reference.py --layouts 8 --seed 777
     OMP_NUM_THREADS=1 python eval/reference.py --layouts 2 --uavs 2 --no-polish
+    OMP_NUM_THREADS=1 python eval/reference.py --layouts 2 --uavs 4 --trains 8 --no-paper \
+        --greedy-method fast --no-polish
 """
 
 from __future__ import annotations
@@ -27,6 +29,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--layouts", type=int, default=8, help="random layouts (default 8)")
     p.add_argument("--seed", type=int, default=777, help="seed of the first random layout")
     p.add_argument("--uavs", type=int, default=1, help="number of UAVs")
+    p.add_argument("--trains", type=int, default=None, help="number of trains (default 4)")
+    p.add_argument(
+        "--greedy-method",
+        default=None,
+        help="assignment greedy's lookahead plans with (default --assignment; fast: as the"
+        " residual action base and eval.greedy_assignment=fast)",
+    )
     p.add_argument("--no-paper", action="store_true", help="leave the paper layout out")
     p.add_argument("--assignment", default="exact", help="the evaluation's assignment")
     p.add_argument("--no-polish", action="store_true", help="no refinement with --assignment")
@@ -39,6 +48,8 @@ def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     torch.set_num_threads(a.threads)
     overrides = {}
+    if a.trains is not None:
+        overrides["n_train"] = a.trains
     if a.horizon is not None:
         overrides["horizon"] = a.horizon
     if a.elements is not None:
@@ -51,6 +62,7 @@ def main(argv: list[str] | None = None) -> None:
         assignment=a.assignment,
         fine_grids={} if a.no_fine else None,
         polish=not a.no_polish,
+        greedy_method=a.greedy_method,
         **overrides,
     )
     print(format_tables(rows))

@@ -39,13 +39,15 @@ def reference_study(
     fine_grids: dict[str, dict] | None = None,
     grid_kw: dict | None = None,
     polish: bool = True,
+    greedy_method: str | None = None,
     on_progress: Callable[[str], None] | None = None,
     **overrides: Any,
 ) -> list[dict]:
     """One row per layout: ``layout``, ``n_uav``, ``values`` (replayed ``Σ_k R̄(k)`` in
     bit/s per candidate), ``ratio`` (each over greedy), ``seconds`` (per candidate),
     ``reference`` and ``source`` (the winner); the finer grids' candidates are labelled
-    ``"<label> dp"``, ``"<label> dp+refine"``. ``polish`` as in :func:`plan_reference`;
+    ``"<label> dp"``, ``"<label> dp+refine"``. ``polish`` and ``greedy_method`` (the
+    assignment greedy's lookahead plans with; None: ``assignment``) as in :func:`plan_reference`;
     ``overrides`` go to :class:`EnvConfig` (e.g. ``horizon=6``,
     ``channel=ChannelParams(nx=2, ny=2)``)."""
     n_layouts = check_number("n_layouts", n_layouts, lo=0, hi=10_000, integer=True)
@@ -59,7 +61,7 @@ def reference_study(
         cfg = EnvConfig(layout=name.split(":")[0], n_uav=n_uav, assignment=assignment, **overrides)
         sim = Simulator(cfg, 1, seed=seed)
         sim.reset(seed=int(name.split(":")[1]) if ":" in name else None)
-        ref = plan_reference(sim, 0, grid_kw=grid_kw, polish=polish)
+        ref = plan_reference(sim, 0, grid_kw=grid_kw, polish=polish, greedy_method=greedy_method)
         values, seconds = dict(ref.candidates), dict(ref.seconds)
         for label, kw in fine_grids.items() if n_uav == 1 else ():
             fine = plan_strong_dp(sim, 0, grid_kw={**grid_kw, **kw}, polish=False)
