@@ -8,7 +8,7 @@ evaluation), its ratio to greedy and its seconds
     OMP_NUM_THREADS=1 python eval/reference.py --layouts 8 --seed 777
     OMP_NUM_THREADS=1 python eval/reference.py --layouts 2 --uavs 2 --no-polish
     OMP_NUM_THREADS=1 python eval/reference.py --layouts 2 --uavs 4 --trains 8 --no-paper \
-        --greedy-method fast --no-polish
+        --greedy-method fast --no-polish --rel-gap 1e-3
 """
 
 from __future__ import annotations
@@ -38,6 +38,12 @@ def main(argv: list[str] | None = None) -> None:
     )
     p.add_argument("--no-paper", action="store_true", help="leave the paper layout out")
     p.add_argument("--assignment", default="exact", help="the evaluation's assignment")
+    p.add_argument(
+        "--rel-gap",
+        type=float,
+        default=None,
+        help="exact: certified relative gap (default the env config's 1e-4; evaluation: 1e-3)",
+    )
     p.add_argument("--no-polish", action="store_true", help="no refinement with --assignment")
     p.add_argument("--no-fine", action="store_true", help="skip the finer grids (1 UAV)")
     p.add_argument("--horizon", type=int, default=None, help="slots (default the config's)")
@@ -48,6 +54,8 @@ def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     torch.set_num_threads(a.threads)
     overrides = {}
+    if a.rel_gap is not None:
+        overrides["assignment_rel_gap"] = a.rel_gap
     if a.trains is not None:
         overrides["n_train"] = a.trains
     if a.horizon is not None:

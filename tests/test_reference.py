@@ -261,7 +261,7 @@ def test_reference_script_plans_greedy_with_another_assignment(tmp_path, monkeyp
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
     out = tmp_path / "rows.json"
-    args = "--layouts 1 --no-paper --uavs 2 --trains 3 --horizon 3 --elements 2"
+    args = "--layouts 1 --no-paper --uavs 2 --trains 3 --horizon 3 --elements 2 --rel-gap 1e-3"
     script.main([*args.split(), "--greedy-method", "fast", "--no-polish", "--out", str(out)])
     rows = json.loads(out.read_text())
     assert methods and set(methods) == {"fast"}
