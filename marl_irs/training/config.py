@@ -174,15 +174,12 @@ class EvalConfig:
     #: layouts of policy / reference) and ``eval/<set>/over_greedy``; the per-layout values go
     #: to ``summary.json``'s ``layouts``
     reference: bool = False
-    #: assignment the greedy controller plans its one-step lookahead with (and the reference
-    #: planner's greedy candidate): None = ``assignment`` (the default); ``"fast"`` = the
-    #: fast assignment, as the residual action base and the greedy reward scale plan (with
-    #: several UAVs far cheaper: 0.09 s against 3.6 s per slot at 4 x 8). Every trajectory is
-    #: still scored with ``assignment``
+    #: what greedy's lookahead (and the reference's greedy candidate) plans with: None =
+    #: ``assignment``; ``"fast"`` as the residual action base does (far cheaper with several
+    #: UAVs, docs/results_reference.md); trajectories are still scored with ``assignment``
     greedy_assignment: str | None = None
-    #: starts of the several-UAV reference's best response: ``"all"`` (hovering, the SU
-    #: trajectory, greedy's; the default) or ``"greedy"`` (greedy's only: 4-5x cheaper; the
-    #: other two never won on the 7 layouts measured, docs/results_reference.md)
+    #: the several-UAV reference's best-response starts: ``"all"`` (hover, SU, greedy) or
+    #: ``"greedy"`` (greedy's only, 4-5x cheaper; docs/results_reference.md)
     reference_starts: str = "all"
 
     def validate(self, p: str) -> None:
