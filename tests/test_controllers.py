@@ -175,3 +175,29 @@ def test_oracle_bounds_every_controller_on_paper_scenario():
     for k, v in vals.items():
         assert best >= v * (1 - 1e-6), (k, v, best)
     assert best > 5 * vals["static"]
+
+
+def test_best_per_env_takes_each_environments_better_episode():
+    """Two rollouts of 3 environments: per environment every field comes from the one with
+    the higher sum_k R̄(k) (the first on ties)."""
+    from marl_irs.controllers import RolloutResult, best_per_env
+
+    k, b, m, u = 2, 3, 4, 2
+
+    def result(rbar: list[list[float]], mark: float) -> RolloutResult:
+        rbar_t = torch.tensor(rbar, dtype=torch.float64)  # [K, B]
+        return RolloutResult(
+            min_rate_bps=rbar_t,
+            rates_bps=torch.full((k, b, m), mark),
+            reward=torch.full((k, b), mark),
+            positions=torch.full((k + 1, b, u, 3), mark),
+            alive=torch.ones(k, b, dtype=torch.bool),
+        )
+
+    first = result([[1.0, 5.0, 2.0], [1.0, 0.0, 2.0]], 1.0)  # sums 2, 5, 4
+    second = result([[3.0, 1.0, 2.0], [0.0, 1.0, 2.0]], 2.0)  # sums 3, 2, 4
+    best = best_per_env(first, second)
+    assert best.objective.tolist() == [3.0, 5.0, 4.0]
+    for name in ("rates_bps", "reward", "positions"):
+        per_env = getattr(best, name).transpose(0, 1).reshape(b, -1)
+        assert per_env.amin(1).tolist() == per_env.amax(1).tolist() == [2.0, 1.0, 1.0]

@@ -46,7 +46,7 @@ from marl_irs.controllers.reference import (
     refine_path,
     replay_value,
 )
-from marl_irs.controllers.rollout import RolloutResult, rollout
+from marl_irs.controllers.rollout import RolloutResult, best_per_env, rollout
 
 __all__ = [
     "Controller",
@@ -61,6 +61,7 @@ __all__ = [
     "ReferencePlan",
     "RolloutResult",
     "StaticController",
+    "best_per_env",
     "dp_max_path",
     "feasible_path",
     "make_grid",

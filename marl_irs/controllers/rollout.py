@@ -11,7 +11,7 @@ from torch import Tensor
 from marl_irs.controllers.base import sim_of
 from marl_irs.sim import Simulator
 
-__all__ = ["RolloutResult", "rollout"]
+__all__ = ["RolloutResult", "best_per_env", "rollout"]
 
 
 @dataclass
@@ -43,6 +43,19 @@ class RolloutResult:
     def episode_return(self) -> Tensor:
         """``sum_k r(k)`` per environment (the rewards of the episode's slots)."""
         return torch.where(self.alive, self.reward, torch.zeros_like(self.reward)).sum(0)
+
+
+def best_per_env(first: RolloutResult, second: RolloutResult) -> RolloutResult:
+    """Per environment, the episode of ``first`` or of ``second`` with the higher
+    ``sum_k R̄(k)`` (``first`` on ties): the two rollouts of the same environments, every field
+    taken from the winner."""
+    take = second.objective > first.objective  # [B]
+
+    def pick(a: Tensor, b: Tensor) -> Tensor:
+        return torch.where(take.view(1, -1, *([1] * (a.dim() - 2))), b, a)
+
+    names = ("min_rate_bps", "rates_bps", "reward", "positions", "alive")
+    return RolloutResult(*(pick(getattr(first, n), getattr(second, n)) for n in names))
 
 
 def _live_or_nan(x: Tensor, live: Tensor) -> Tensor:

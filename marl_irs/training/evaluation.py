@@ -44,6 +44,7 @@ from marl_irs.controllers import (
     ReferenceController,
     RolloutResult,
     StaticController,
+    best_per_env,
     rollout,
 )
 from marl_irs.envs import GROUP
@@ -185,7 +186,11 @@ class Evaluator:
         plan = ev.greedy_assignment  # greedy's lookahead (None: the eval's)
         self.baselines["greedy"] = self.run_controller(GreedyController(plan))
         reference = reference_controller(plan, REFERENCE_STARTS[ev.reference_starts])
-        self.baselines["reference"] = self.run_controller(reference, "reference")
+        planned = self.run_controller(reference, "reference")
+        # never below the greedy baseline on a layout, by construction: the planner compares
+        # with greedy flown on its own one-environment copy, which can differ in rounding
+        greedy = self.baselines["greedy"]
+        self.baselines["reference"] = {k: best_per_env(r, greedy[k]) for k, r in planned.items()}
         if cache is not None:
             names = ("greedy", "reference")
             bc.save_baselines(
