@@ -43,3 +43,20 @@ def _compiled_kernels_warm():
 
     local_search(rng.random((8, 3)), np.zeros(8, dtype=np.int64), np.inf, np.inf)
     yield
+
+
+@pytest.fixture
+def greedy_methods(monkeypatch: pytest.MonkeyPatch) -> list:
+    """The ``method`` argument of every :func:`marl_irs.sim.greedy_moves` call the greedy
+    controller makes during the test (the call itself goes through unchanged)."""
+    from marl_irs.controllers import baselines
+
+    methods: list = []
+    greedy_moves = baselines.greedy_moves
+
+    def recorded(*args, **kw):
+        methods.append(args[5] if len(args) > 5 else kw.get("method"))
+        return greedy_moves(*args, **kw)
+
+    monkeypatch.setattr(baselines, "greedy_moves", recorded)
+    return methods

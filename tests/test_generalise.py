@@ -120,7 +120,7 @@ def test_baseline_cache_replays_the_reference_without_planning_it(
 
 
 def test_greedy_planned_with_fast_is_scored_with_the_eval_assignment(
-    monkeypatch: pytest.MonkeyPatch,
+    greedy_methods: list,
 ) -> None:
     """``eval.greedy_assignment = "fast"``: the greedy baseline flies the moves the fast
     lookahead chooses, its R̄(k) are the evaluation assignment's (``exact``) on those
@@ -128,22 +128,15 @@ def test_greedy_planned_with_fast_is_scored_with_the_eval_assignment(
     on every layout; the option is its own cache entry and a bad value is refused."""
     import dataclasses
 
-    from marl_irs.controllers import GreedyController, baselines, replay_value, rollout
+    from marl_irs.controllers import GreedyController, replay_value, rollout
     from marl_irs.training import baseline_cache
 
-    methods = []  # the assignment of every lookahead the greedy controller plans
-
-    def recorded(*args, **kw):
-        methods.append(args[5] if len(args) > 5 else kw.get("method"))
-        return greedy_moves(*args, **kw)
-
-    greedy_moves = baselines.greedy_moves
-    monkeypatch.setattr(baselines, "greedy_moves", recorded)
     kw = {"reference": True, "assignment": "exact", "random_scenarios": 2}
     cfg = train_config_from_dict(_tiny(greedy_assignment="fast", **kw))
     cfg = dataclasses.replace(cfg, env=cfg.env.replace(n_uav=2))
     evaluator = Evaluator(cfg)
-    assert methods and set(methods) == {"fast"}  # the baseline's and the reference's greedy
+    # every lookahead of the baseline's and the reference's greedy
+    assert greedy_methods and set(greedy_methods) == {"fast"}
     greedy, ref = evaluator.baselines["greedy"], evaluator.baselines["reference"]
     seed = cfg.eval.scenario_seed
     for where, sim in evaluator.sims.items():

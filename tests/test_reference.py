@@ -239,23 +239,13 @@ def test_reference_study_rows_and_tables():
         reference_study(-1)
 
 
-def test_reference_script_plans_greedy_with_another_assignment(tmp_path, monkeypatch):
+def test_reference_script_plans_greedy_with_another_assignment(tmp_path, greedy_methods):
     """``eval/reference.py --greedy-method fast``: greedy's lookahead plans with ``fast``
     (every lookahead call), its candidate is still scored with ``--assignment``."""
     import importlib.util
     import json
     from pathlib import Path
 
-    from marl_irs.controllers import baselines
-
-    methods = []
-    greedy_moves = baselines.greedy_moves
-
-    def recorded(*args, **kw):
-        methods.append(args[5] if len(args) > 5 else kw.get("method"))
-        return greedy_moves(*args, **kw)
-
-    monkeypatch.setattr(baselines, "greedy_moves", recorded)
     path = Path(__file__).resolve().parents[1] / "eval" / "reference.py"
     spec = importlib.util.spec_from_file_location("reference_script", path)
     script = importlib.util.module_from_spec(spec)
@@ -264,5 +254,5 @@ def test_reference_script_plans_greedy_with_another_assignment(tmp_path, monkeyp
     args = "--layouts 1 --no-paper --uavs 2 --trains 3 --horizon 3 --elements 2 --rel-gap 1e-3"
     script.main([*args.split(), "--greedy-method", "fast", "--no-polish", "--out", str(out)])
     rows = json.loads(out.read_text())
-    assert methods and set(methods) == {"fast"}
+    assert greedy_methods and set(greedy_methods) == {"fast"}
     assert rows[0]["n_uav"] == 2 and rows[0]["reference"] >= rows[0]["values"]["greedy"]

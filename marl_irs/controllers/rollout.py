@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 from torch import Tensor
@@ -54,8 +54,9 @@ def best_per_env(first: RolloutResult, second: RolloutResult) -> RolloutResult:
     def pick(a: Tensor, b: Tensor) -> Tensor:
         return torch.where(take.view(1, -1, *([1] * (a.dim() - 2))), b, a)
 
-    names = ("min_rate_bps", "rates_bps", "reward", "positions", "alive")
-    return RolloutResult(*(pick(getattr(first, n), getattr(second, n)) for n in names))
+    return RolloutResult(
+        **{f.name: pick(getattr(first, f.name), getattr(second, f.name)) for f in fields(first)}
+    )
 
 
 def _live_or_nan(x: Tensor, live: Tensor) -> Tensor:

@@ -12,6 +12,7 @@ header, never a pickle.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from collections.abc import Mapping
@@ -25,7 +26,7 @@ from marl_irs.controllers import RolloutResult
 __all__ = ["cache_key", "load_baselines", "save_baselines", "source_digest"]
 
 _PACKAGE = Path(__file__).resolve().parents[1]
-_FIELDS = ("min_rate_bps", "rates_bps", "reward", "positions", "alive")
+_FIELDS = tuple(f.name for f in dataclasses.fields(RolloutResult))
 #: controller -> scenario set -> rollout, and controller -> scenario set -> uncertified slots
 Baselines = tuple[dict[str, dict[str, RolloutResult]], dict[str, dict[str, int]]]
 

@@ -188,7 +188,7 @@ class Evaluator:
         reference = reference_controller(plan, REFERENCE_STARTS[ev.reference_starts])
         planned = self.run_controller(reference, "reference")
         # never below the greedy baseline on a layout, by construction: the planner compares
-        # with greedy flown on its own one-environment copy, which can differ in rounding
+        # with greedy flown on its own one-environment copy, which can end elsewhere
         greedy = self.baselines["greedy"]
         self.baselines["reference"] = {k: best_per_env(r, greedy[k]) for k, r in planned.items()}
         if cache is not None:
