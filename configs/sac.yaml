@@ -79,7 +79,7 @@ eval:
                           # eval.assignment | fast (as the residual base plans; far cheaper with several UAVs). Scored
                           # with eval.assignment either way
   reference_starts: all   # starts of the several-UAV reference's best response: all (hover, SU, greedy) | greedy
-                          # (greedy's only, 4-5x cheaper; the others never won on the 7 layouts measured)
+                          # (greedy's only, 2-4x cheaper at 4 x 8; the others never won: docs/results_reference.md)
 
 checkpoint:
   every_batches: 50       # periodic checkpoints (0 = final only; SIGINT/SIGTERM always save one)

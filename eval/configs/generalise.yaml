@@ -25,7 +25,7 @@ heldout:
   work_limit: null      # exact: deterministic work budget per slot instance (null = solver default); uncertified slots are counted
   greedy_assignment: null  # what greedy (and the reference's greedy candidate) plans with: null = assignment | fast
                         # (as the residual action base plans; ~65x cheaper at 4 x 8); scored with `assignment` either way
-  reference_starts: all # several UAVs: best-response starts of the reference, all (hover, SU, greedy) | greedy (4-5x cheaper)
+  reference_starts: all # several UAVs: best-response starts of the reference, all (hover, SU, greedy) | greedy (2-4x cheaper at 4 x 8)
 
 publish: false          # also write docs/<report>
 report: results_generalise.md

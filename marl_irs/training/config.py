@@ -179,7 +179,7 @@ class EvalConfig:
     #: UAVs, docs/results_reference.md); trajectories are still scored with ``assignment``
     greedy_assignment: str | None = None
     #: the several-UAV reference's best-response starts: ``"all"`` (hover, SU, greedy) or
-    #: ``"greedy"`` (greedy's only, 4-5x cheaper; docs/results_reference.md)
+    #: ``"greedy"`` (greedy's only, 2-4x cheaper at 4 x 8; docs/results_reference.md)
     reference_starts: str = "all"
 
     def validate(self, p: str) -> None:
