@@ -119,6 +119,63 @@ def test_baseline_cache_replays_the_reference_without_planning_it(
     assert baseline_cache.load_baselines(tmp_path, baseline_cache.cache_key(cfg)) is None
 
 
+def test_baselines_ignore_the_policys_action_and_observation_parametrisation(
+    tmp_path: Path,
+) -> None:
+    """A residual, relative-observation run is scored against the baselines of the plain
+    config, bit for bit and from the same cache entry; its policy still flies the residual env
+    (a zero residual is greedy's move: it scores what the greedy baseline does). Physics is
+    part of the key."""
+    from marl_irs.training import baseline_cache
+
+    kw = {"reference": True, "assignment": "fast", "random_scenarios": 2}
+    plain = train_config_from_dict(_tiny(**kw))
+    raw = _tiny(**kw)
+    raw["env"].update(action_base="greedy", residual_power=3.0, observation="relative")
+    residual = train_config_from_dict(raw)
+    assert baseline_cache.cache_key(residual) == baseline_cache.cache_key(plain)
+    raw["env"]["n_train"] = 2
+    assert baseline_cache.cache_key(train_config_from_dict(raw)) != baseline_cache.cache_key(plain)
+    first = Evaluator(plain, tmp_path)
+    second = Evaluator(residual)  # planned again, without the cache
+    for name in ("static", "random", "greedy", "reference"):
+        for where, r in first.baselines[name].items():
+            assert torch.equal(r.positions, second.baselines[name][where].positions), name
+            assert torch.equal(r.objective, second.baselines[name][where].objective), name
+    assert second.sims["paper"].cfg.action_base == "greedy"
+    metrics, _ = second.run(_HoverActor())  # zero residuals: greedy's (fast) moves
+    table = second.per_layout["heldout"]
+    assert table["policy"] == pytest.approx(table["greedy"], rel=1e-6)
+    assert metrics["eval/heldout/over_greedy"] == pytest.approx(1.0, rel=1e-6)
+
+
+def test_baseline_cache_keys_on_the_code_the_baselines_run_through(tmp_path: Path) -> None:
+    """The source digest changes with the physics, the controllers and the evaluation's
+    modules, not with the trainer, the front-ends or the reports."""
+    from marl_irs.training.baseline_cache import source_digest
+
+    files = [
+        "__init__.py",
+        "channel/rates.py",
+        "controllers/reference.py",
+        "training/evaluation.py",
+        "training/config.py",
+        "training/loop.py",
+        "envs/pettingzoo_env.py",
+        "evaluation/generalise.py",
+    ]
+    for f in files:
+        (tmp_path / f).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / f).write_text(f"# {f}\n")
+    base = source_digest(tmp_path)
+    for f in files:
+        (tmp_path / f).write_text(f"# {f}, edited\n")
+        runs_baselines = not f.startswith(("envs/", "evaluation/", "training/loop"))
+        assert (source_digest(tmp_path) != base) == runs_baselines, f
+        (tmp_path / f).write_text(f"# {f}\n")
+    assert source_digest(tmp_path) == base
+
+
 def test_greedy_planned_with_fast_is_scored_with_the_eval_assignment(
     greedy_methods: list,
 ) -> None:

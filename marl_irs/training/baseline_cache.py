@@ -3,9 +3,13 @@ rollouts), so that scoring several policies, or one policy at several checkpoint
 held-out layouts plans the references once.
 
 The rollouts depend only on the evaluation's environment and evaluation configs (their layouts
-come from ``eval.scenario_seed``) and on the library's code, so an entry is keyed by the
-SHA-256 of ``repr(cfg.env)``, the evaluation fields of :data:`EVAL_FIELDS` and every ``.py``
-file of the ``marl_irs`` package (:func:`source_digest`): any code change starts a new entry.
+come from ``eval.scenario_seed``) and on the code they run through, so an entry is keyed by the
+SHA-256 of ``repr`` of the env config they are flown on
+(:func:`~marl_irs.training.evaluation.baseline_env`: a policy's action parametrisation and
+observation are not part of it), the evaluation fields of :data:`EVAL_FIELDS` and the ``.py``
+files of the ``marl_irs`` package the baselines run through (:func:`source_digest`: every
+layer from the config to the controllers, and the evaluation's own modules). A change there
+starts a new entry; a change of the trainer, the front-ends or the reports keeps them.
 Entries are ``.npz`` files of plain arrays read with ``allow_pickle=False`` plus a JSON
 header, never a pickle.
 """
@@ -22,6 +26,7 @@ import numpy as np
 import torch
 
 from marl_irs.controllers import RolloutResult
+from marl_irs.training.evaluation import baseline_env
 
 __all__ = ["cache_key", "load_baselines", "save_baselines", "source_digest"]
 
@@ -31,12 +36,26 @@ _FIELDS = tuple(f.name for f in dataclasses.fields(RolloutResult))
 Baselines = tuple[dict[str, dict[str, RolloutResult]], dict[str, dict[str, int]]]
 
 
-def source_digest() -> str:
-    """SHA-256 over the paths and contents of the ``marl_irs`` package's ``.py`` files."""
+#: package folders the baselines do not run through (the PettingZoo/TorchRL front-ends, the
+#: reports, the trainer), and the trainer's files they do (the Evaluator, its config, this)
+_NOT_BASELINE = ("envs", "evaluation", "training")
+_BASELINE_TRAINING = ("baseline_cache.py", "config.py", "evaluation.py")
+
+
+def _runs_baselines(rel: Path) -> bool:
+    top = rel.parts[0] if len(rel.parts) > 1 else ""
+    return top not in _NOT_BASELINE or (top == "training" and rel.name in _BASELINE_TRAINING)
+
+
+def source_digest(root: Path = _PACKAGE) -> str:
+    """SHA-256 over the paths and contents of the ``.py`` files of the package at ``root``
+    that the baselines run through (module docstring)."""
     h = hashlib.sha256()
-    for path in sorted(_PACKAGE.rglob("*.py")):
-        h.update(str(path.relative_to(_PACKAGE)).encode())
-        h.update(path.read_bytes())
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root)
+        if _runs_baselines(rel):
+            h.update(str(rel).encode())
+            h.update(path.read_bytes())
     return h.hexdigest()
 
 
@@ -56,7 +75,7 @@ EVAL_FIELDS = (
 def cache_key(cfg) -> str:
     """The entry name of a :class:`~marl_irs.training.config.TrainConfig`'s baselines."""
     ev = {f: getattr(cfg.eval, f) for f in EVAL_FIELDS}
-    text = "\n".join([repr(cfg.env), repr(ev), source_digest()])
+    text = "\n".join([repr(baseline_env(cfg.env)), repr(ev), source_digest()])
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 

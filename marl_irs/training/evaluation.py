@@ -101,6 +101,28 @@ def eval_config(cfg: EnvConfig, ev: EvalConfig, layout: str) -> EnvConfig:
     )
 
 
+def baseline_env(cfg: EnvConfig) -> EnvConfig:
+    """The env config the baselines (controllers that choose their moves: static, random,
+    greedy, the oracle and the reference) are flown on: ``cfg`` without a policy's action
+    parametrisation and observation (``action_base = "none"``, ``residual_power = 1``,
+    ``observation = "absolute"``). Those decide nothing for such a controller, whose moves
+    :meth:`~marl_irs.sim.Simulator.action_for` maps to actions; on a residual env they would
+    only add a greedy lookahead per slot and a round trip through the residual (float
+    rounding). So policies of every parametrisation are scored against the same baselines,
+    and share their cache entry (:mod:`marl_irs.training.baseline_cache`)."""
+    return cfg.replace(action_base="none", residual_power=1.0, observation="absolute")
+
+
+def _scenario_sims(cfg: EnvConfig, ev: EvalConfig) -> dict[str, Simulator]:
+    """The paper scenario and, with ``ev.random_scenarios > 0``, the held-out random layouts
+    of ``ev.scenario_seed``, as evaluation simulators of ``cfg``."""
+    sims = {"paper": Simulator(eval_config(cfg, ev, "paper"), 1, seed=ev.scenario_seed)}
+    if ev.random_scenarios > 0:
+        rcfg = eval_config(cfg, ev, "random")
+        sims["random"] = Simulator(rcfg, ev.random_scenarios, seed=ev.scenario_seed)
+    return sims
+
+
 def uncertified_count(caught: list[warnings.WarningMessage]) -> int:
     """Assignment instances that ``solve(method="exact")`` returned without certifying its
     ``rel_gap``, from the :class:`~marl_irs.assignment.AssignmentNotProvenWarning` (and
@@ -148,12 +170,9 @@ class Evaluator:
         ev = cfg.eval
         #: controller -> scenario set -> uncertified slot assignments of its last rollouts
         self.uncertified: dict[str, dict[str, int]] = {}
-        self.sims = {
-            "paper": Simulator(eval_config(cfg.env, ev, "paper"), 1, seed=ev.scenario_seed)
-        }
-        if ev.random_scenarios > 0:
-            rcfg = eval_config(cfg.env, ev, "random")
-            self.sims["random"] = Simulator(rcfg, ev.random_scenarios, seed=ev.scenario_seed)
+        self.sims = _scenario_sims(cfg.env, ev)  # the policy's
+        plain = baseline_env(cfg.env)  # the baselines': the same scenarios, moves as actions
+        self.baseline_sims = self.sims if plain == cfg.env else _scenario_sims(plain, ev)
         self.baselines = {
             "static": self.run_controller(StaticController(), "static"),
             "random": self.run_controller(RandomController(seed=ev.scenario_seed), "random"),
@@ -208,13 +227,15 @@ class Evaluator:
         name: str | None = None,
         sets: tuple[str, ...] | None = None,
     ) -> dict[str, RolloutResult]:
-        """One full episode of ``controller`` on every held-out scenario set (or on ``sets``);
-        the uncertified slot assignments go to ``self.uncertified[name]`` (default
+        """One full episode of ``controller`` on every held-out scenario set (or on ``sets``):
+        a controller that chooses its moves on :attr:`baseline_sims`, a policy on
+        :attr:`sims`; the uncertified slot assignments go to ``self.uncertified[name]`` (default
         ``controller.name``) and, where there are any, to a logged warning."""
         name = name or controller.name
+        sims = self.baseline_sims if controller.chooses_moves else self.sims
         runs, counts = {}, {}
-        for k in sets or tuple(self.sims):
-            sim = self.sims[k]
+        for k in sets or tuple(sims):
+            sim = sims[k]
             runs[k], counts[k] = rollout_counted(sim, controller, self.cfg.eval.scenario_seed)
             if counts[k]:
                 log.warning(
