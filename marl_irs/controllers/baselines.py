@@ -14,7 +14,7 @@ from torch import Tensor
 
 from marl_irs.controllers.base import Controller
 from marl_irs.scenario import su_start_m
-from marl_irs.sim import Simulator, greedy_moves
+from marl_irs.sim import Simulator, greedy_directions, greedy_moves
 
 __all__ = ["GreedyController", "RandomController", "StaticController", "su_positions"]
 
@@ -73,13 +73,21 @@ class GreedyController(Controller):
     previous UAVs' choices fixed, the later ones hovering), the action among ``{-1, 0, 1}^3``
     (norm-clipped to ``v_max dt``) that maximises the next slot's reward
     ``R̄(k+1)/scale - penalties`` under the known schedule, with the simulator's assignment
-    method (``method`` overrides it). Ties go to hovering / the first candidate."""
+    method (``method`` overrides it). Ties go to hovering / the first candidate. ``levels``
+    (odd, > 3): a finer move set, ``levels`` values of ``[-1, 1]`` per axis
+    (:func:`marl_irs.sim.lookahead.greedy_directions`; 5: ``{-1, -0.5, 0, 0.5, 1}^3``). The
+    greedy controller of the baselines, the residual base and the reward scale is
+    ``levels = 3``."""
 
     name = "greedy"
 
-    def __init__(self, method: str | None = None) -> None:
+    def __init__(self, method: str | None = None, levels: int = 3) -> None:
         self.method = method
+        greedy_directions(torch.float64, "cpu", levels)  # a bad ``levels`` fails here
+        self.levels = levels
 
     def act(self, sim: Simulator) -> Tensor:
         tpos_m, _ = sim.train_positions(sim.trains.advanced(sim.cfg.dt_s).s_m)  # [B, M, 3]
-        return greedy_moves(sim.cfg, sim.bs, sim.uav, tpos_m, sim.scale_bps, self.method)[0]
+        return greedy_moves(
+            sim.cfg, sim.bs, sim.uav, tpos_m, sim.scale_bps, self.method, self.levels
+        )[0]

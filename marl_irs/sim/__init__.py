@@ -4,7 +4,7 @@ kernels of one environment (:mod:`~marl_irs.sim.single`) and the batched
 :class:`~marl_irs.sim.core.Simulator` (:mod:`~marl_irs.sim.core`)."""
 
 from marl_irs.sim.core import EXECUTORS, Simulator
-from marl_irs.sim.lookahead import greedy_moves
+from marl_irs.sim.lookahead import greedy_directions, greedy_moves
 from marl_irs.sim.rules import (
     StepArrays,
     StepOutput,
@@ -31,6 +31,7 @@ __all__ = [
     "channel_weights",
     "count_violations",
     "elements_per_train",
+    "greedy_directions",
     "greedy_moves",
     "greedy_scale",
     "hard_separation",

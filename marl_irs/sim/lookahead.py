@@ -2,7 +2,8 @@
 greedy reward scale (``reward_scale_of = "greedy"``).
 
 Per UAV, in index order (the previous UAVs' choices fixed, the later ones hovering), the move
-among ``{-1, 0, 1}^3`` (norm-clipped to ``v_max dt``, 27 candidates, hover first) that
+among ``{-1, 0, 1}^3`` (norm-clipped to ``v_max dt``, 27 candidates, hover first; ``levels =
+L`` odd > 3: ``L`` evenly spaced values of ``[-1, 1]`` per axis, ``L^3`` candidates) that
 maximises the next slot's reward ``R̄(k+1) / scale - penalties`` under the known train
 schedule (eq. 13's R̄ with the band and separation penalties of :mod:`marl_irs.sim.rules`).
 Ties go to hovering / the first candidate.
@@ -24,9 +25,14 @@ from marl_irs.sim.slot import slot_rates
 __all__ = ["greedy_directions", "greedy_mean_rate", "greedy_moves"]
 
 
-def greedy_directions(dtype: torch.dtype, device: torch.device | str) -> Tensor:
-    """The 27 candidate actions ``{-1, 0, 1}^3``, hovering first ``[27, 3]``."""
-    d = [(0, 0, 0)] + [v for v in itertools.product((-1, 0, 1), repeat=3) if v != (0, 0, 0)]
+def greedy_directions(dtype: torch.dtype, device: torch.device | str, levels: int = 3) -> Tensor:
+    """The candidate actions ``[L^3, 3]``, hovering first: ``{-1, 0, 1}^3`` (``levels = 3``, 27)
+    or ``levels`` (odd, >= 3) evenly spaced values of ``[-1, 1]`` per axis."""
+    if isinstance(levels, bool) or not isinstance(levels, int) or levels < 3 or levels % 2 == 0:
+        raise ValueError(f"levels = {levels!r}: an odd integer >= 3 (3: {{-1, 0, 1}} per axis)")
+    half = levels // 2
+    axis = [k / half for k in range(-half, half + 1)]
+    d = [(0.0, 0.0, 0.0)] + [v for v in itertools.product(axis, repeat=3) if any(v)]
     return torch.tensor(d, dtype=dtype, device=device)
 
 
@@ -37,14 +43,16 @@ def greedy_moves(
     tpos_next_m: Tensor,
     scale_bps: Tensor,
     method: str | None = None,
+    levels: int = 3,
 ) -> tuple[Tensor, Tensor]:
     """The greedy actions ``[B, U, 3]`` (module docstring) of UAVs at ``uav_m [B, U, 3]``
     (metres) with the base stations ``bs_m [B, 3]``, the trains' next-slot positions
     ``tpos_next_m [B, M, 3]`` and reward scales ``scale_bps [B]``; and the next slot's train
     rates ``[B, M]`` (bit/s) of the chosen moves. ``method``: the assignment (default
-    ``cfg.assignment``; CP-SAT stages run with seed 0)."""
+    ``cfg.assignment``; CP-SAT stages run with seed 0); ``levels``: the candidates per axis
+    (:func:`greedy_directions`)."""
     ucfg = cfg.uav
-    cand = greedy_directions(uav_m.dtype, uav_m.device)  # [A, 3]
+    cand = greedy_directions(uav_m.dtype, uav_m.device, levels)  # [A, 3]
     a_n = cand.shape[0]
     b, u = uav_m.shape[0], uav_m.shape[1]
     # candidates flattened into the batch ([B * A, ...]): the batched slot's fast paths take

@@ -113,7 +113,7 @@ def baseline_env(cfg: EnvConfig) -> EnvConfig:
     return cfg.replace(action_base="none", residual_power=1.0, observation="absolute")
 
 
-def _scenario_sims(cfg: EnvConfig, ev: EvalConfig) -> dict[str, Simulator]:
+def scenario_sims(cfg: EnvConfig, ev: EvalConfig) -> dict[str, Simulator]:
     """The paper scenario and, with ``ev.random_scenarios > 0``, the held-out random layouts
     of ``ev.scenario_seed``, as evaluation simulators of ``cfg``."""
     sims = {"paper": Simulator(eval_config(cfg, ev, "paper"), 1, seed=ev.scenario_seed)}
@@ -170,9 +170,9 @@ class Evaluator:
         ev = cfg.eval
         #: controller -> scenario set -> uncertified slot assignments of its last rollouts
         self.uncertified: dict[str, dict[str, int]] = {}
-        self.sims = _scenario_sims(cfg.env, ev)  # the policy's
+        self.sims = scenario_sims(cfg.env, ev)  # the policy's
         plain = baseline_env(cfg.env)  # the baselines': the same scenarios, moves as actions
-        self.baseline_sims = self.sims if plain == cfg.env else _scenario_sims(plain, ev)
+        self.baseline_sims = self.sims if plain == cfg.env else scenario_sims(plain, ev)
         self.baselines = {
             "static": self.run_controller(StaticController(), "static"),
             "random": self.run_controller(RandomController(seed=ev.scenario_seed), "random"),
