@@ -131,7 +131,9 @@ def test_baselines_ignore_the_policys_action_and_observation_parametrisation(
     kw = {"reference": True, "assignment": "fast", "random_scenarios": 2}
     plain = train_config_from_dict(_tiny(**kw))
     raw = _tiny(**kw)
-    raw["env"].update(action_base="greedy", residual_power=3.0, observation="relative")
+    raw["env"].update(
+        action_base="greedy", residual_power=3.0, base_scores=True, observation="relative"
+    )
     residual = train_config_from_dict(raw)
     assert baseline_cache.cache_key(residual) == baseline_cache.cache_key(plain)
     raw["env"]["n_train"] = 2

@@ -84,3 +84,51 @@ def test_bad_action_base_is_refused() -> None:
         EnvConfig(action_base="residual")
     with pytest.raises(ConfigError, match="env.residual_power"):
         EnvConfig(action_base="greedy", residual_power=0.5)
+
+
+@pytest.mark.parametrize("n_uav", [1, 2])
+def test_base_scores_end_the_observation_with_the_candidates_relative_scores(n_uav) -> None:
+    """``base_scores``: after the greedy move, the 27 candidates' scores relative to the best,
+    computed by hand from :func:`greedy_moves`' scores; the chosen move's is 0, all lie in
+    [-1, 0]; on the batched and the one-environment path; a set policy reads them."""
+    from marl_irs.sim.lookahead import greedy_directions
+    from marl_irs.sim.rules import observation_layout
+
+    cfg = EnvConfig(
+        layout="random",
+        n_uav=n_uav,
+        n_train=3,
+        horizon=4,
+        action_base="greedy",
+        observation="relative",
+        base_scores=True,
+    )
+    sim = Simulator(cfg, 3, seed=5)
+    obs = sim.reset(seed=5)
+    lay = observation_layout(cfg)
+    assert obs.shape[-1] == sim.obs_dim == lay["greedy_scores"].stop
+    assert lay["greedy_scores"].stop - lay["greedy_scores"].start == 27
+    tpos_m, _ = sim.train_positions(sim.trains.advanced(cfg.dt_s).s_m)
+    g, _, score = greedy_moves(cfg, sim.bs, sim.uav, tpos_m, sim.scale_bps, "fast", scores=True)
+    best = score.amax(-1, keepdim=True)
+    want = ((score - best) / best.abs().clamp_min(0.01)).clamp_min(-1.0)
+    torch.testing.assert_close(obs[..., lay["greedy_move"]].double(), g.double())
+    torch.testing.assert_close(obs[..., lay["greedy_scores"]].double(), want.double())
+    rel = obs[..., lay["greedy_scores"]]
+    assert bool((rel <= 0).all() and (rel >= -1).all())
+    cand = greedy_directions(torch.float64, "cpu")
+    chosen = (cand[None, None] == g.double()[:, :, None]).all(-1).float().argmax(-1)  # [B, U]
+    assert torch.equal(rel.gather(-1, chosen.unsqueeze(-1)), torch.zeros(3, n_uav, 1))
+    assert sim.step(torch.zeros(3, n_uav, 3)).obs.shape == obs.shape
+    one = Simulator(cfg, 1, seed=5)
+    assert one.reset(seed=5).shape == (1, n_uav, sim.obs_dim)
+    # a set actor built for these observations reads them
+    from marl_irs.training.config import NetworkConfig
+    from marl_irs.training.set_modules import SetActorNet
+
+    net = SetActorNet(NetworkConfig(arch="set"), 3, extra=30)
+    assert net(obs.float()).shape == (3, n_uav, 6)
+    with pytest.raises(ConfigError, match="env.base_scores"):
+        EnvConfig(base_scores=True)
+    with pytest.raises(ConfigError, match="env.base_scores"):
+        EnvConfig(action_base="greedy", base_scores=1)

@@ -38,7 +38,7 @@ from marl_irs.config.parts import (
     seq_field,
     vec_field,
 )
-from marl_irs.config.validate import ConfigError, check_choice
+from marl_irs.config.validate import ConfigError, check_bool, check_choice
 
 __all__ = [
     "ACTION_BASES",
@@ -138,6 +138,10 @@ class EnvConfig:
         residual_power: ``p`` in ``[1, 5]``: with ``action_base = "greedy"`` the move is
             ``g + 2 sign(a) |a|^p`` (1: linear, the default; 3: finer corrections near greedy,
             every move still reachable).
+        base_scores: with ``action_base = "greedy"``, every observation also ends with the
+            greedy lookahead's scores of its 27 candidate moves, relative to the best one
+            (:func:`marl_irs.sim.residual.base_moves`): the one-step reward landscape around
+            ``g`` that a finer move can interpolate (default ``False``).
     """
 
     n_uav: int = 1
@@ -168,6 +172,7 @@ class EnvConfig:
     observation: str = "absolute"
     action_base: str = "none"
     residual_power: float = 1.0
+    base_scores: bool = False
 
     def __post_init__(self) -> None:
         self.validate()
@@ -236,6 +241,11 @@ class EnvConfig:
         check_choice(f"{prefix}.observation", self.observation, OBSERVATIONS)
         check_choice(f"{prefix}.action_base", self.action_base, ACTION_BASES)
         num_field(self, prefix, "residual_power", lo=1.0, hi=5.0)
+        if check_bool(f"{prefix}.base_scores", self.base_scores) and self.action_base != "greedy":
+            raise ConfigError(
+                f"{prefix}.base_scores = true needs {prefix}.action_base = 'greedy' (the scores"
+                f" are the greedy lookahead's), got {self.action_base!r}"
+            )
 
     @property
     def n_elements(self) -> int:

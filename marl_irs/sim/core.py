@@ -333,7 +333,7 @@ class Simulator(EpisodeStarts):
             path[ar, xp.minimum(t, self.horizon)] = new
         self._refresh_base()
         return StepOutput(
-            obs=with_base(obs, self.base_action),
+            obs=with_base(obs, self.base_obs),
             reward=reward,
             terminated=terminated,
             truncated=truncated,
@@ -353,7 +353,7 @@ class Simulator(EpisodeStarts):
         if self.single is not None:
             tpos, tvel = tpos.numpy(), tvel.numpy()
         obs = observation(self._xp, self._frame_xp, uav, bs, tpos, tvel, t, min_rate, scale)
-        return _as_tensor(with_base(obs, self.base_action))
+        return _as_tensor(with_base(obs, self.base_obs))
 
     def global_state(self) -> Tensor:
         """``[B, state_dim]``: all UAVs (3U), BS, trains, velocities, t/horizon,

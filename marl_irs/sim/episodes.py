@@ -139,10 +139,12 @@ class EpisodeStarts:
 
     def _refresh_base(self) -> None:
         """``base_action [B, U, 3]``: the greedy move of every environment for its next slot
-        (``action_base = "greedy"``, :mod:`marl_irs.sim.residual`), else ``None``."""
-        self.base_action = None
+        (``action_base = "greedy"``, :mod:`marl_irs.sim.residual`), else ``None``; and
+        ``base_obs``, the values the observation ends with (the move, and with
+        ``base_scores`` the candidates' scores)."""
+        self.base_action = self.base_obs = None
         if self.cfg.action_base == "greedy":
-            self.base_action = base_moves(
+            self.base_action, self.base_obs = base_moves(
                 self.cfg, self.bs, self.uav, self.trains, self.scale_bps, self.train_positions
             )
 

@@ -44,13 +44,15 @@ def greedy_moves(
     scale_bps: Tensor,
     method: str | None = None,
     levels: int = 3,
-) -> tuple[Tensor, Tensor]:
+    scores: bool = False,
+) -> tuple[Tensor, ...]:
     """The greedy actions ``[B, U, 3]`` (module docstring) of UAVs at ``uav_m [B, U, 3]``
     (metres) with the base stations ``bs_m [B, 3]``, the trains' next-slot positions
     ``tpos_next_m [B, M, 3]`` and reward scales ``scale_bps [B]``; and the next slot's train
     rates ``[B, M]`` (bit/s) of the chosen moves. ``method``: the assignment (default
     ``cfg.assignment``; CP-SAT stages run with seed 0); ``levels``: the candidates per axis
-    (:func:`greedy_directions`)."""
+    (:func:`greedy_directions`). ``scores``: also every candidate's score ``[B, U, A]`` (UAV
+    ``k``'s with the UAVs before it at their chosen moves and those after it hovering)."""
     ucfg = cfg.uav
     cand = greedy_directions(uav_m.dtype, uav_m.device, levels)  # [A, 3]
     a_n = cand.shape[0]
@@ -64,6 +66,7 @@ def greedy_moves(
     method = method or cfg.assignment
     rows = torch.arange(b, device=uav_m.device)
     rates_next = None
+    all_scores = torch.empty(b, u, a_n, dtype=uav_m.dtype, device=uav_m.device)
     for k in range(u):
         act = chosen.unsqueeze(1).expand(b, a_n, u, 3).clone()
         act[:, :, k] = cand
@@ -79,11 +82,12 @@ def greedy_moves(
                 score = score - ucfg.separation_penalty * viol
             else:
                 score = torch.where(viol > 0, torch.full_like(score, -math.inf), score)
+        all_scores[:, k] = score
         best = score.argmax(-1)  # [B]
         chosen[:, k] = cand[best]
         rates_next = rates_bps[rows, best]
     assert rates_next is not None  # u >= 1
-    return chosen, rates_next
+    return (chosen, rates_next, all_scores) if scores else (chosen, rates_next)
 
 
 def greedy_mean_rate(

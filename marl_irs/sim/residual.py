@@ -34,12 +34,23 @@ __all__ = ["RESIDUAL_GAIN", "base_moves", "compose", "residual_for", "with_base"
 RESIDUAL_GAIN = 2.0
 
 
-def base_moves(cfg, bs_m: Tensor, uav_m: Tensor, trains, scale_bps: Tensor, positions) -> Tensor:
-    """The greedy move ``g [B, U, 3]`` of UAVs at ``uav_m`` for the next slot: the trains
-    (:class:`~marl_irs.geometry.TrainState`) advanced by ``cfg.dt_s`` and placed by
-    ``positions(s_m) -> (pos [B, M, 3], ...)``."""
+def base_moves(
+    cfg, bs_m: Tensor, uav_m: Tensor, trains, scale_bps: Tensor, positions
+) -> tuple[Tensor, Tensor]:
+    """The greedy move ``g [B, U, 3]`` of UAVs at ``uav_m`` for the next slot (the trains,
+    :class:`~marl_irs.geometry.TrainState`, advanced by ``cfg.dt_s`` and placed by
+    ``positions(s_m) -> (pos [B, M, 3], ...)``) and the values every observation ends with:
+    ``g``, and with ``cfg.base_scores`` the 27 candidates' scores ``s`` relative to the best
+    one ``s*``, ``max(-1, (s - s*) / max(|s*|, 0.01))`` (0: as good as ``g``; -1: worse by
+    the whole best score or more), ``[B, U, 3 (+ 27)]``."""
     tpos_m, _ = positions(trains.advanced(cfg.dt_s).s_m)
-    return greedy_moves(cfg, bs_m, uav_m, tpos_m, scale_bps, method="fast")[0]
+    if not cfg.base_scores:
+        g = greedy_moves(cfg, bs_m, uav_m, tpos_m, scale_bps, method="fast")[0]
+        return g, g
+    g, _, score = greedy_moves(cfg, bs_m, uav_m, tpos_m, scale_bps, method="fast", scores=True)
+    best = score.amax(-1, keepdim=True)
+    rel = ((score - best) / best.abs().clamp_min(0.01)).clamp_min(-1.0)
+    return g, torch.cat([g, rel.to(g.dtype)], -1)
 
 
 def compose(base: Tensor, action: Tensor, power: float = 1.0) -> Tensor:
@@ -67,7 +78,8 @@ def residual_for(base: Tensor, move: Tensor, power: float = 1.0) -> Tensor:
 
 def with_base(obs: Any, base: Tensor | None) -> Any:
     """The observation ``obs [B, U, D]`` (a tensor, or a numpy array on the one-environment
-    path) with the greedy move ``base [B, U, 3]`` appended (``None``: ``obs`` unchanged)."""
+    path) with the base's values ``base [B, U, E]`` appended (:func:`base_moves`; ``None``:
+    ``obs`` unchanged)."""
     if base is None:
         return obs
     if isinstance(obs, np.ndarray):

@@ -323,7 +323,9 @@ def observation_layout(cfg: EnvConfig) -> dict[str, slice]:
             ("min_rate", 1),
         ]
     if observation_extra(cfg):  # the greedy move the action is relative to (sim.residual)
-        names.append(("greedy_move", observation_extra(cfg)))
+        names.append(("greedy_move", 3))
+        if cfg.base_scores:  # and its candidates' relative scores
+            names.append(("greedy_scores", observation_extra(cfg) - 3))
     out, i = {}, 0
     for name, n in names:
         out[name] = slice(i, i + n)
@@ -333,8 +335,10 @@ def observation_layout(cfg: EnvConfig) -> dict[str, slice]:
 
 def observation_extra(cfg: EnvConfig) -> int:
     """Values after the observation's tail: 3 (the greedy move) with ``action_base =
-    "greedy"``, else 0."""
-    return 3 if cfg.action_base == "greedy" else 0
+    "greedy"``, plus 27 (its candidates' scores) with ``base_scores``, else 0."""
+    if cfg.action_base != "greedy":
+        return 0
+    return 3 + (27 if cfg.base_scores else 0)
 
 
 def observation_size(cfg: EnvConfig) -> int:

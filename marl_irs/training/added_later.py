@@ -29,6 +29,7 @@ ADDED_LATER: dict[str, Any] = {
     "env.train.random_schedule": "uniform",
     "env.action_base": "none",
     "env.residual_power": 1.0,
+    "env.base_scores": False,
     "optim.action_l2": 0.0,
     "eval.greedy_assignment": None,
     "eval.reference_starts": "all",
