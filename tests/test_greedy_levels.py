@@ -84,3 +84,22 @@ def test_greedy_levels_script_reports_each_move_set(tmp_path: Path) -> None:
     table = (tmp_path / "greedy_levels.md").read_text()
     assert "| heldout | 5 (125) |" in table and "| paper | 3 (27) | 1.0000 |" in table
     assert json.loads((tmp_path / "greedy_levels.json").read_text())["size"] == [1, 2]
+    # the reference of a generalise result at this size: each layout's fraction of it
+    ref = {k: [2.0 * v for v in held[3]["values"]] for k in ("heldout",)}
+    ref["paper"] = [2.0 * study["sets"]["paper"][3]["values"][0]]
+    rows = [{"eval_size": [1, 2], "layouts": {k: {"reference": v} for k, v in ref.items()}}]
+    (tmp_path / "g.json").write_text(json.dumps({"rows": rows}))
+    again = script.main(
+        ["--uavs", "1", "--trains", "2", "--levels", "3", "--layouts", "2"]
+        + ["--reference", str(tmp_path / "g.json")]
+    )
+    from marl_irs.evaluation.greedy_levels import format_levels
+
+    assert "| heldout | 3 (27) | 1.0000 [1.000, 1.000] | 2/2 | 50.0 |" in format_levels(again)
+    with pytest.raises(ValueError, match="no generalise row"):
+        rows[0]["eval_size"] = [2, 4]
+        (tmp_path / "g.json").write_text(json.dumps({"rows": rows}))
+        script.main(
+            ["--uavs", "1", "--trains", "2", "--levels", "3", "--layouts", "2"]
+            + ["--reference", str(tmp_path / "g.json")]
+        )

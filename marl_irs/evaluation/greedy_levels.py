@@ -27,7 +27,7 @@ from marl_irs.training.evaluation import (
     scenario_sims,
 )
 
-__all__ = ["format_levels", "greedy_levels_study"]
+__all__ = ["add_reference", "format_levels", "greedy_levels_study"]
 
 
 def greedy_levels_study(
@@ -83,9 +83,26 @@ def greedy_levels_study(
     }
 
 
+def add_reference(study: dict, generalise_rows: Sequence[dict]) -> dict:
+    """``study`` with each set's per-layout reference values (``"reference"``) taken from an
+    ``eval/generalise.py`` result at the same size and held-out set (its ``rows``); a
+    ``ValueError`` if no row is at this size or its layouts are not these."""
+    size = list(study["size"])
+    row = next((r for r in generalise_rows if list(r["eval_size"]) == size), None)
+    if row is None:
+        raise ValueError(f"no generalise row at {size[0]} x {size[1]}")
+    for where, by_level in study["sets"].items():
+        ref = row["layouts"][where]["reference"]
+        if len(ref) != len(next(iter(by_level.values()))["values"]):
+            raise ValueError(f"{where}: {len(ref)} reference layouts, not this study's")
+        study.setdefault("reference", {})[where] = ref
+    return study
+
+
 def format_levels(study: dict) -> str:
     """A markdown table: per set and ``L``, the mean per-layout ratio to the first ``L`` with
     its 95 % interval over layouts (the layout is the unit), the layouts at or above it, the
+    mean per-layout fraction of the reference (where :func:`add_reference` added one), the
     uncertified slots and the seconds."""
     u, m = study["size"]
     lines = [
@@ -94,11 +111,13 @@ def format_levels(study: dict) -> str:
         "[95 % Student-t interval over layouts]",
         "",
         "| set | moves per axis (candidates) | ratio to the first row | layouts >= first row "
-        "| uncertified slots | seconds |",
-        "|---|---|---|---|---|---|",
+        "| of the reference [%] | uncertified slots | seconds |",
+        "|---|---|---|---|---|---|---|",
     ]
+    refs = study.get("reference", {})
     for where, by_level in study["sets"].items():
         first = next(iter(by_level.values()))["values"]
+        ref = refs.get(where)
         for lv, r in by_level.items():
             vals = r["values"]
             ci = (
@@ -108,8 +127,13 @@ def format_levels(study: dict) -> str:
             )
             interval = f" [{ci.lo:.3f}, {ci.hi:.3f}]" if ci.n > 1 else ""
             wins = sum(v >= f * (1 - 1e-12) for v, f in zip(vals, first))
+            of_ref = (
+                ""
+                if ref is None
+                else f"{100 * mean_ci([v / x for v, x in zip(vals, ref)]).mean:.1f}"
+            )
             lines.append(
                 f"| {where} | {lv} ({lv**3}) | {ci.mean:.4f}{interval} | {wins}/{len(vals)} "
-                f"| {r['uncertified']} | {r['seconds']:.1f} |"
+                f"| {of_ref} | {r['uncertified']} | {r['seconds']:.1f} |"
             )
     return "\n".join(lines) + "\n"
