@@ -14,7 +14,8 @@ from torch import Tensor
 
 from marl_irs.controllers.base import Controller
 from marl_irs.scenario import su_start_m
-from marl_irs.sim import Simulator, greedy_directions, greedy_moves
+from marl_irs.sim import Simulator, greedy_moves
+from marl_irs.sim.lookahead import check_levels
 
 __all__ = ["GreedyController", "RandomController", "StaticController", "su_positions"]
 
@@ -83,8 +84,7 @@ class GreedyController(Controller):
 
     def __init__(self, method: str | None = None, levels: int = 3) -> None:
         self.method = method
-        greedy_directions(torch.float64, "cpu", levels)  # a bad ``levels`` fails here
-        self.levels = levels
+        self.levels = check_levels(levels)
 
     def act(self, sim: Simulator) -> Tensor:
         tpos_m, _ = sim.train_positions(sim.trains.advanced(sim.cfg.dt_s).s_m)  # [B, M, 3]

@@ -120,11 +120,7 @@ def format_levels(study: dict) -> str:
         ref = refs.get(where)
         for lv, r in by_level.items():
             vals = r["values"]
-            ci = (
-                ratio_ci(vals, first, minus_one=False)
-                if len(vals) > 1
-                else mean_ci([vals[0] / first[0]])
-            )
+            ci = ratio_ci(vals, first, minus_one=False)
             interval = f" [{ci.lo:.3f}, {ci.hi:.3f}]" if ci.n > 1 else ""
             wins = sum(v >= f * (1 - 1e-12) for v, f in zip(vals, first))
             of_ref = (

@@ -22,15 +22,21 @@ from marl_irs.geometry import move_uavs, pairwise_distance
 from marl_irs.scenario import Scenario
 from marl_irs.sim.slot import slot_rates
 
-__all__ = ["greedy_directions", "greedy_mean_rate", "greedy_moves"]
+__all__ = ["check_levels", "greedy_directions", "greedy_mean_rate", "greedy_moves"]
+
+
+def check_levels(levels: int) -> int:
+    """``levels`` if it is a move set's values per axis (an odd integer >= 3), else a
+    ``ValueError`` naming the allowed values."""
+    if isinstance(levels, bool) or not isinstance(levels, int) or levels < 3 or levels % 2 == 0:
+        raise ValueError(f"levels = {levels!r}: an odd integer >= 3 (3: {{-1, 0, 1}} per axis)")
+    return levels
 
 
 def greedy_directions(dtype: torch.dtype, device: torch.device | str, levels: int = 3) -> Tensor:
     """The candidate actions ``[L^3, 3]``, hovering first: ``{-1, 0, 1}^3`` (``levels = 3``, 27)
     or ``levels`` (odd, >= 3) evenly spaced values of ``[-1, 1]`` per axis."""
-    if isinstance(levels, bool) or not isinstance(levels, int) or levels < 3 or levels % 2 == 0:
-        raise ValueError(f"levels = {levels!r}: an odd integer >= 3 (3: {{-1, 0, 1}} per axis)")
-    half = levels // 2
+    half = check_levels(levels) // 2
     axis = [k / half for k in range(-half, half + 1)]
     d = [(0.0, 0.0, 0.0)] + [v for v in itertools.product(axis, repeat=3) if any(v)]
     return torch.tensor(d, dtype=dtype, device=device)

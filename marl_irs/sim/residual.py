@@ -44,10 +44,9 @@ def base_moves(
     one ``s*``, ``max(-1, (s - s*) / max(|s*|, 0.01))`` (0: as good as ``g``; -1: worse by
     the whole best score or more), ``[B, U, 3 (+ 27)]``."""
     tpos_m, _ = positions(trains.advanced(cfg.dt_s).s_m)
-    if not cfg.base_scores:
-        g = greedy_moves(cfg, bs_m, uav_m, tpos_m, scale_bps, method="fast")[0]
-        return g, g
     g, _, score = greedy_moves(cfg, bs_m, uav_m, tpos_m, scale_bps, method="fast", scores=True)
+    if not cfg.base_scores:
+        return g, g
     best = score.amax(-1, keepdim=True)
     rel = ((score - best) / best.abs().clamp_min(0.01)).clamp_min(-1.0)
     return g, torch.cat([g, rel.to(g.dtype)], -1)
