@@ -50,6 +50,9 @@ optim:
   max_grad_norm: 10.0     # gradient-norm clipping (0 = off)
   action_l2: 0.0          # actor loss + this x mean squared deterministic action tanh(loc) (0 = off); with
                           # env.action_base=greedy it keeps greedy's move unless the critics prefer another
+  action_l2_levels: null   # odd >= 5: the penalty pulls towards the one-step lookahead's move over this many
+                          # values per axis (its residual; needs env.action_base=greedy, backend batched,
+                          # action_l2 > 0; 5: 125 candidates, ~5x greedy's cost per step); null = towards 0 (greedy)
 
 collector:
   total_frames: 200000    # env-steps in the whole run (~20k SAC updates)

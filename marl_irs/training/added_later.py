@@ -31,6 +31,7 @@ ADDED_LATER: dict[str, Any] = {
     "env.residual_power": 1.0,
     "env.base_scores": False,
     "optim.action_l2": 0.0,
+    "optim.action_l2_levels": None,
     "eval.greedy_assignment": None,
     "eval.reference_starts": "all",
 }

@@ -24,6 +24,7 @@ from typing import Any
 from marl_irs.config import EnvConfig, env_config_from_dict
 from marl_irs.config.validate import ConfigError, check_bool, check_choice, check_number, store
 from marl_irs.training.added_later import ADDED_LATER, without_added_later  # noqa: F401
+from marl_irs.training.config_checks import check_combinations
 
 BACKENDS = ("batched", "pettingzoo")
 LOGGERS = ("wandb", "csv", "tensorboard", "none")
@@ -96,9 +97,7 @@ class OptimConfig:
     gamma: float = 0.99  #: discount
     tau: float = 0.005  #: target-network soft-update rate (SoftUpdate)
     alpha_init: float = 1.0  #: initial entropy temperature
-    reward_scale: float = (
-        0.1  #: env rewards are multiplied by this before the loss (SAC's reward scale)
-    )
+    reward_scale: float = 0.1  #: env rewards are multiplied by this before the loss
     batch_size: int = 256  #: transitions per gradient step
     updates_per_frame: float = 0.1  #: gradient steps per collected env-step (UTD ratio)
     max_grad_norm: float = 10.0  #: gradient clipping (0 = off)
@@ -106,6 +105,10 @@ class OptimConfig:
     #: (0 = off). With ``env.action_base=greedy`` it keeps the policy at greedy's move except
     #: where the critics prefer another by more than the penalty
     action_l2: float = 0.0
+    #: odd >= 5 (needs action_base=greedy, backend batched, action_l2 > 0): the penalty pulls
+    #: towards the lookahead's move over this many values per axis instead (the residual to it,
+    #: :mod:`marl_irs.training.imitation`); None = towards greedy's (residual 0)
+    action_l2_levels: int | None = None
 
     def validate(self, p: str) -> None:
         for name in ("lr_actor", "lr_critic", "lr_alpha"):
@@ -118,6 +121,13 @@ class OptimConfig:
         _real(self, p, "updates_per_frame", lo=0.0, hi=64.0, lo_open=True)
         _real(self, p, "max_grad_norm", lo=0.0, hi=1e6)
         _real(self, p, "action_l2", lo=0.0, hi=1e6)
+        if self.action_l2_levels is not None:
+            _int(self, p, "action_l2_levels", 5, 101)
+            if self.action_l2_levels % 2 == 0 or self.action_l2 <= 0:
+                raise ConfigError(
+                    f"{p}.action_l2_levels = {self.action_l2_levels!r} must be odd (>= 5) and"
+                    f" needs {p}.action_l2 > 0 (got {self.action_l2!r}), or be null"
+                )
 
 
 @dataclass(frozen=True)
@@ -272,26 +282,11 @@ class TrainConfig:
             raise ConfigError(
                 f"device = {self.device!r} must be one of cpu, cuda, cuda:<index>, auto"
             )
-        if self.device != "cpu" and self.env_runtime.backend != "batched":
-            raise ConfigError(
-                f"device = {self.device!r} needs env.backend = batched (the pettingzoo backend"
-                " steps on the CPU); use device=cpu with env.backend=pettingzoo"
-            )
         for name in ("network", "optim", "collector", "buffer", "eval", "checkpoint", "logger"):
             getattr(self, name).validate(name)
-        if self.network.arch == "set" and self.env.observation != "relative":
-            raise ConfigError(
-                "network.arch = 'set' needs env.observation = 'relative' (the token layout a "
-                f"set network splits), got env.observation = {self.env.observation!r}"
-            )
         if self.stop_after_batches is not None:
             _int(self, "", "stop_after_batches", 1, 1e12)
-        if self.seed == self.eval.scenario_seed:
-            raise ConfigError(
-                f"eval.scenario_seed = {self.eval.scenario_seed} must differ from"
-                f" seed = {self.seed}: the held-out layouts would be drawn from the training"
-                " stream's generator"
-            )
+        check_combinations(self)
         if self.resume is not None and (not isinstance(self.resume, str) or not self.resume):
             raise ConfigError(
                 f"resume = {self.resume!r} must be a run directory or checkpoint path (a string)"
