@@ -8,12 +8,20 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import EnvBase, RewardScaling, SerialEnv, TransformedEnv
+from torchrl.envs import (
+    Compose,
+    EnvBase,
+    RewardScaling,
+    SerialEnv,
+    Transform,
+    TransformedEnv,
+)
 
 from marl_irs.config import ConfigError
 from marl_irs.envs import GROUP
 from marl_irs.sim import Simulator
 from marl_irs.training.config import TrainConfig
+from marl_irs.training.imitation import LookaheadTarget
 
 
 def _pettingzoo_env(cfg: TrainConfig, seed: int) -> EnvBase:
@@ -46,7 +54,9 @@ def resolve_device(name: str) -> torch.device:
 
 def make_env(cfg: TrainConfig, seed: int, device: torch.device | str = "cpu") -> EnvBase:
     """The training env of ``cfg.env_runtime.backend`` with ``num_envs`` environments, seeded;
-    the batched one on ``device``."""
+    the batched one on ``device``; with ``optim.action_l2_levels`` its data also hold the
+    penalty's target (:class:`~marl_irs.training.imitation.LookaheadTarget`), with
+    ``optim.reward_scale != 1`` its rewards are scaled (``RewardScaling``)."""
     num_envs = cfg.env_runtime.num_envs
     if cfg.env_runtime.backend == "batched":
         from marl_irs.envs import IRSUAVBatchedEnv
@@ -57,9 +67,14 @@ def make_env(cfg: TrainConfig, seed: int, device: torch.device | str = "cpu") ->
     else:
         env = SerialEnv(num_envs, lambda: _pettingzoo_env(cfg, seed))
     env.set_seed(seed)
+    transforms: list[Transform] = []
+    if cfg.optim.action_l2_levels is not None:  # batched only (TrainConfig checks it)
+        transforms.append(LookaheadTarget(env.sim, cfg.optim.action_l2_levels))
     if cfg.optim.reward_scale != 1.0:
-        scaling = RewardScaling(loc=0.0, scale=cfg.optim.reward_scale, in_keys=[(GROUP, "reward")])
-        env = TransformedEnv(env, scaling)
+        scale = cfg.optim.reward_scale
+        transforms.append(RewardScaling(loc=0.0, scale=scale, in_keys=[(GROUP, "reward")]))
+    if transforms:
+        env = TransformedEnv(env, Compose(*transforms))
     return env
 
 

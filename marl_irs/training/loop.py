@@ -45,6 +45,7 @@ from marl_irs.training.envs import (
     set_env_rng_state,
 )
 from marl_irs.training.evaluation import Evaluator, save_figure
+from marl_irs.training.imitation import TARGET_KEY
 from marl_irs.training.loggers import (
     close_logger,
     describe,
@@ -194,18 +195,14 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
     n_updates = max(1, round(cfg.frames_per_batch * cfg.optim.updates_per_frame))
     # the logged loss terms, and the action penalty where it is on (optim.action_l2)
     loss_terms = LOSS_TERMS + (("action_l2",) if cfg.optim.action_l2 > 0 else ())
+    imitate = cfg.optim.action_l2_levels is not None  # the penalty's target: a finer lookahead
     t_start = time.perf_counter() - counters["wall_s"]
     batches_this_process = 0
     saved_at = -1  # the batch of the newest checkpoint this process wrote
     t_prev = time.perf_counter()
     with StopOnSignal() as stop:
-        log.info(
-            "training %s: %d of %d frames done, batches of %d frames",
-            run_dir,
-            counters["frames"],
-            cfg.collector.total_frames,
-            fpb,
-        )
+        done_of = (run_dir, counters["frames"], cfg.collector.total_frames, fpb)
+        log.info("training %s: %d of %d frames done, batches of %d frames", *done_of)
         try:
             for data in collector:
                 t_batch = time.perf_counter()
@@ -222,7 +219,8 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
                         sample = buffer.sample()
                         out = loss(sample)
                         if cfg.optim.action_l2 > 0:
-                            out["action_l2"] = action_l2(loss, sample)
+                            target = sample.get(TARGET_KEY) if imitate else None
+                            out["action_l2"] = action_l2(loss, sample, target)
                             out["loss_actor"] = out["loss_actor"] + (
                                 cfg.optim.action_l2 * out["action_l2"]
                             )

@@ -154,10 +154,14 @@ def make_optimizer(loss: SACLoss, optim: OptimConfig) -> torch.optim.Adam:
     )
 
 
-def action_l2(loss: SACLoss, batch) -> torch.Tensor:
-    """Mean over the batch and the UAVs of ``||tanh(loc)||^2``, the squared deterministic
-    action of the current actor (``optim.action_l2``; differentiable in the actor's
-    parameters, as ``SACLoss`` calls its actor)."""
+def action_l2(loss: SACLoss, batch, target: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean over the batch and the UAVs of ``||tanh(loc) - target||^2``, the squared distance
+    of the current actor's deterministic action from ``target [..., U, 3]`` (``None``: 0;
+    ``optim.action_l2`` and ``action_l2_levels``, :mod:`marl_irs.training.imitation`;
+    differentiable in the actor's parameters, as ``SACLoss`` calls its actor)."""
     with loss.actor_network_params.to_module(loss.actor_network):
         params = loss.actor_network.get_dist_params(batch.select(*loss.actor_network.in_keys))
-    return torch.tanh(params[GROUP, "loc"]).pow(2).sum(-1).mean()
+    action = torch.tanh(params[GROUP, "loc"])
+    if target is not None:
+        action = action - target.to(action.dtype)
+    return action.pow(2).sum(-1).mean()
