@@ -74,7 +74,7 @@ def test_target_needs_residual_actions() -> None:
         lookahead_target(Simulator(cfg, 2, seed=0), 5)
 
 
-def _train_cfg(**optim):
+def _train_cfg():
     return train_config_from_dict(
         {
             "env": {
@@ -85,7 +85,7 @@ def _train_cfg(**optim):
                 "horizon": 6,
                 "num_envs": 3,
             },
-            "optim": {"action_l2": 1.0, "action_l2_levels": 5, **optim},
+            "optim": {"action_l2": 1.0, "action_l2_levels": 5},
             "logger": {"backend": "none"},
         }
     )
