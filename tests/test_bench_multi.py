@@ -72,6 +72,29 @@ def test_multi_instance_against_brute_force():
     assert math.isfinite(e0["speedup_vs_cpsat"]) and e0["speedup_vs_cpsat"] > 0
 
 
+@pytest.mark.parametrize("seed", [2, 11])
+def test_subclass_starts_certify_large_spread_irss(seed, monkeypatch):
+    """Instances 2 and 11 of the benchmark's 4 x 1,024 x 8 row (4 UAVs of 32 x 32 elements,
+    8 trains): the realisation of the class counts stops 1.1-1.3e-3 below the element LP
+    bound; the starts from sub-class counts (``exact.SUBCLASS_START_DEPTHS``) certify 1e-3.
+    Without them the same call is not certified (what the benchmark measured before)."""
+    import warnings
+
+    from marl_irs import assignment as A
+    from marl_irs.assignment import exact as E
+
+    w = multi_weights(4, 32, 8, seed)
+    a = A.solve(w, "exact", rel_gap=REL_GAP)
+    assert float(a.gap) <= REL_GAP and a.status == "gap", (a.gap, a.status)
+    assert float(A.objective_of(w, a.train_of)) == pytest.approx(float(a.objective), rel=1e-12)
+    monkeypatch.setattr(E, "SUBCLASS_START_DEPTHS", ())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", A.AssignmentNotProvenWarning)
+        b = A.solve(w, "exact", rel_gap=REL_GAP)
+    assert float(b.gap) > REL_GAP and float(b.objective) < float(a.objective)
+    assert float(b.bound) == pytest.approx(float(a.bound), rel=1e-9)  # the same bound
+
+
 def test_bench_assignment_multi_cli(tmp_path, monkeypatch, capsys):
     """``bench_assignment.py --multi --quick`` (cases and budget shrunk): the markdown's rows
     and the two CSVs' columns; fast / exact within the certified gap of exact."""

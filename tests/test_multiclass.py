@@ -13,12 +13,16 @@ import torch
 
 from marl_irs import assignment as A
 from marl_irs.assignment.classes import fast_factored
+from marl_irs.assignment.counts_np import class_counts_np
 from marl_irs.assignment.multiclass import (
     class_bound_cpsat,
     class_lp_bound,
     class_segments,
     element_dual_bound,
+    realize_class_counts,
     subclass_prices,
+    subclass_start,
+    subclasses,
 )
 from marl_irs.channel import additive_weight_factors, element_weights, served_weight
 from marl_irs.envs import build_config
@@ -133,6 +137,33 @@ def test_subclass_prices_approach_the_element_lp():
     k0 = np.stack([rng.multinomial(c, np.ones(m) / m) for c in sizes])
     cls, _, status = class_bound_cpsat(w, starts, k0, lp * 0.9, ub, 0.0, 5.0, np.inf, 0)
     assert status == "OPTIMAL" and cls > lp * 1.01, (cls / lp, b[2] / lp)
+
+
+def test_subclass_start_gives_each_subclass_its_counts():
+    """Sub-classes partition every class into ``2**depth`` parts of alike elements; the start
+    gives each part exactly the ``fast`` class counts of the parts' means; at depth 0 it is
+    the class counts' realisation (the warm start)."""
+    rng = np.random.default_rng(5)
+    sizes, m = (40, 24, 33), 4
+    w = class_instance(rng, sizes, m, 0.3)
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    ub = float(w.sum(0).min())
+    hmean = np.add.reduceat(w, starts[:-1], axis=0) / np.array(sizes)[:, None]
+    k = class_counts_np(hmean, np.array(sizes))
+    assert np.array_equal(subclass_start(w, starts, ub, 0), realize_class_counts(w, starts, k))
+    for depth in (1, 2):
+        parts = subclasses(w, starts, ub, depth)
+        assert len(parts) == 3 * 2**depth
+        idx = np.sort(np.concatenate(parts))
+        assert np.array_equal(idx, np.arange(w.shape[0]))  # a partition
+        cls = np.searchsorted(starts, [p[0] for p in parts], side="right") - 1
+        assert all(((p >= starts[c]) & (p < starts[c + 1])).all() for p, c in zip(parts, cls))
+        t = subclass_start(w, starts, ub, depth)
+        kk = class_counts_np(
+            np.stack([w[p].mean(0) for p in parts]), np.array([p.size for p in parts])
+        )
+        got = np.stack([np.bincount(t[p], minlength=m) for p in parts])
+        assert np.array_equal(got, kk)
 
 
 def test_class_segments_follow_the_uavs():

@@ -41,6 +41,7 @@ from marl_irs.assignment.multiclass import (
     element_dual_bound,
     realize_class_counts,
     subclass_prices,
+    subclass_start,
 )
 from marl_irs.assignment.refine import fast_batched, fast_price
 
@@ -56,6 +57,11 @@ SUBCLASS_DEPTHS = (0, 2)
 #: sub-classes only where the classes have this many elements on average (with fewer, the
 #: integrality of the counts, not the spread, is what the LP misses: ~1.5 ms for nothing)
 SUBCLASS_MIN_SIZE = 256
+#: with classes that large, primal starts from the counts of each class split into ``2**d``
+#: sub-classes (:func:`.multiclass.subclass_start`), for ``d`` in turn until one certifies
+#: (~3 ms each at 4 x 1,024 x 8, where they close the instances the class counts' realisation
+#: leaves 1.1-1.3e-3 below the element LP bound)
+SUBCLASS_START_DEPTHS = (1, 2)
 #: default deterministic budget of each CP-SAT stage of ``exact`` (CP-SAT deterministic
 #: seconds, ``max_deterministic_time``): machine-independent, unlike a wall-clock limit
 DEFAULT_WORK_LIMIT = 5.0
@@ -75,9 +81,12 @@ def _class_stage(
 ) -> tuple[np.ndarray, float, float]:
     """Several classes of alike elements (several UAV-IRSs): the ``fast`` class counts
     (:func:`.counts_np.class_counts_np` on the class means) realised and polished by the local
-    search as the warm start, then the class-count model's proven bound (:mod:`.multiclass`)
-    and the realisation of its counts; if that leaves the gap open, the model once more with
-    its tangents at the best assignment's counts (both bounds are valid: the smaller is kept).
+    search as the warm start, then the class-count model's LP bound and the element LP at
+    sub-class prices; with large classes, starts from the counts of sub-classes
+    (:func:`.multiclass.subclass_start`); then the class-count model's proven bound
+    (:mod:`.multiclass`, CP-SAT) and the realisation of its counts; if that leaves the gap
+    open, the model once more with its tangents at the best assignment's counts (both bounds
+    are valid: the smaller is kept).
     Returns the best assignment, its objective and the (possibly lowered) bound."""
     n, m = w.shape
     starts = class_segments(w)
@@ -112,6 +121,11 @@ def _class_stage(
                 blp = min(blp, element_dual_bound(w, subclass_prices(w, starts, cap, depth), cap))
         info["class_lp_bound"] = min(blp, info.get("class_lp_bound", math.inf))
         ub = min(ub, blp)
+        if rnd == 0 and n >= SUBCLASS_MIN_SIZE * g:  # within-class spread: sub-class counts
+            for depth in SUBCLASS_START_DEPTHS:
+                if lb >= ub * (1.0 - tol):
+                    break
+                polish(subclass_start(w, starts, ub, depth), ub * (1.0 - tol))
         if lb >= ub * (1.0 - tol):
             info["class_status"] = "LP"
             break

@@ -25,6 +25,7 @@ import numpy as np
 from marl_irs.assignment.base import BOUND_SLACK
 from marl_irs.assignment.class_lp import lp_counts
 from marl_irs.assignment.classes import FAST_CLASS_RTOL
+from marl_irs.assignment.counts_np import class_counts_np
 from marl_irs.assignment.cpsat import deterministic_params
 
 #: CP-SAT stops the class model at this share of ``rel_gap`` in the class stage's first and
@@ -122,21 +123,49 @@ def _halves(idx: np.ndarray, logw: np.ndarray, depth: int, out: list) -> None:
     _halves(idx[o[h:]], logw, depth - 1, out)
 
 
+def subclasses(w: np.ndarray, starts: np.ndarray, ub: float, depth: int) -> list[np.ndarray]:
+    """Each class of ``w [N, M]`` (capped at ``ub``) split into ``2**depth`` sub-classes of alike
+    elements, halving along the principal direction of their log weights (:func:`_halves`):
+    the element indices of every sub-class, class after class."""
+    logw = np.log(np.maximum(np.minimum(w, ub), np.finfo(np.float64).tiny))
+    parts: list = []
+    for c in range(starts.size - 1):
+        _halves(np.arange(starts[c], starts[c + 1]), logw, depth, parts)
+    return parts
+
+
 def subclass_prices(w: np.ndarray, starts: np.ndarray, ub: float, depth: int) -> np.ndarray:
     """Prices ``lam [M]`` (sum 1) for :func:`element_dual_bound`: the dual prices of the LP of
     the class counts (:func:`.class_lp.lp_counts`, no offsets) on the mean weights (capped at
     ``ub``) of each class split into ``2**depth`` sub-classes of alike elements
-    (:func:`_halves`). The bound at these prices is valid whatever they are; the finer the
+    (:func:`subclasses`). The bound at these prices is valid whatever they are; the finer the
     sub-classes, the closer it comes to the element LP's optimum (the within-class spread
     is what the class model cannot see)."""
     wc = np.minimum(w, ub)
-    logw = np.log(np.maximum(wc, np.finfo(np.float64).tiny))
-    parts: list = []
-    for c in range(starts.size - 1):
-        _halves(np.arange(starts[c], starts[c + 1]), logw, depth, parts)
+    parts = subclasses(w, starts, ub, depth)
     h = np.stack([wc[i].mean(0) for i in parts])
     sizes = np.array([i.size for i in parts], dtype=np.float64)
     return _lp_prices(h, sizes, np.zeros(h.shape[1]))
+
+
+def subclass_start(w: np.ndarray, starts: np.ndarray, ub: float, depth: int) -> np.ndarray:
+    """A primal start ``train_of [N]``: the ``fast`` class counts (LP start and trades,
+    :func:`.counts_np.class_counts_np`) of the ``2**depth`` sub-classes of every class
+    (:func:`subclasses`, on their mean weights capped at ``ub``), realised sub-class by
+    sub-class (:func:`realize_class_counts`). Where a class spreads (a large IRS near a train),
+    counts per sub-class decide which of its elements serve which train, which the class
+    counts leave to the realisation (issue 13: at 4 x 1,024 x 8 this start is what lifts the
+    primal to within 1e-3 of the element LP bound)."""
+    parts = subclasses(w, starts, ub, depth)
+    perm = np.concatenate(parts)
+    ws = w[perm]
+    sub_starts = np.concatenate([[0], np.cumsum([p.size for p in parts])])
+    sizes = np.diff(sub_starts)
+    hmean = np.add.reduceat(np.minimum(ws, ub), sub_starts[:-1], axis=0) / sizes[:, None]
+    k = class_counts_np(np.maximum(hmean, np.finfo(np.float64).tiny), sizes)
+    t = np.empty(w.shape[0], dtype=np.int64)
+    t[perm] = realize_class_counts(ws, sub_starts, k)
+    return t
 
 
 def _lp_prices(h: np.ndarray, sizes: np.ndarray, off: np.ndarray) -> np.ndarray:
