@@ -87,7 +87,7 @@ class GreedyController(Controller):
         self.levels = check_levels(levels)
 
     def act(self, sim: Simulator) -> Tensor:
-        tpos_m, _ = sim.train_positions(sim.trains.advanced(sim.cfg.dt_s).s_m)  # [B, M, 3]
+        tpos_m = sim.next_train_positions()  # [B, M, 3]
         return greedy_moves(
             sim.cfg, sim.bs, sim.uav, tpos_m, sim.scale_bps, self.method, self.levels
         )[0]

@@ -145,8 +145,13 @@ class EpisodeStarts:
         self.base_action = self.base_obs = None
         if self.cfg.action_base == "greedy":
             self.base_action, self.base_obs = base_moves(
-                self.cfg, self.bs, self.uav, self.trains, self.scale_bps, self.train_positions
+                self.cfg, self.bs, self.uav, self.next_train_positions(), self.scale_bps
             )
+
+    def next_train_positions(self) -> Tensor:
+        """Train positions ``[B, M, 3]`` at the start of the next slot (the known schedule: the
+        trains advanced by ``dt_s``), where every one-step lookahead plans its move."""
+        return self.train_positions(self.trains.advanced(self.cfg.dt_s).s_m)[0]
 
     def action_for(self, move: Tensor) -> Tensor:
         """The action that makes the moves ``move [B, U, 3]`` (a controller's choice): ``move``

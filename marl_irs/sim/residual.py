@@ -35,15 +35,14 @@ RESIDUAL_GAIN = 2.0
 
 
 def base_moves(
-    cfg, bs_m: Tensor, uav_m: Tensor, trains, scale_bps: Tensor, positions
+    cfg, bs_m: Tensor, uav_m: Tensor, tpos_m: Tensor, scale_bps: Tensor
 ) -> tuple[Tensor, Tensor]:
-    """The greedy move ``g [B, U, 3]`` of UAVs at ``uav_m`` for the next slot (the trains,
-    :class:`~marl_irs.geometry.TrainState`, advanced by ``cfg.dt_s`` and placed by
-    ``positions(s_m) -> (pos [B, M, 3], ...)``) and the values every observation ends with:
+    """The greedy move ``g [B, U, 3]`` of UAVs at ``uav_m`` for the next slot (the trains at
+    ``tpos_m [B, M, 3]``, their positions then: ``Simulator.next_train_positions``) and the
+    values every observation ends with:
     ``g``, and with ``cfg.base_scores`` the 27 candidates' scores ``s`` relative to the best
     one ``s*``, ``max(-1, (s - s*) / max(|s*|, 0.01))`` (0: as good as ``g``; -1: worse by
     the whole best score or more), ``[B, U, 3 (+ 27)]``."""
-    tpos_m, _ = positions(trains.advanced(cfg.dt_s).s_m)
     g, _, score = greedy_moves(cfg, bs_m, uav_m, tpos_m, scale_bps, method="fast", scores=True)
     if not cfg.base_scores:
         return g, g

@@ -42,9 +42,14 @@ def lookahead_target(sim: Simulator, levels: int) -> Tensor:
     if sim.base_action is None:
         raise ValueError("lookahead_target needs env.action_base = 'greedy' (a residual action)")
     cfg = sim.cfg
-    tpos_m, _ = sim.train_positions(sim.trains.advanced(cfg.dt_s).s_m)
     move, _ = greedy_moves(
-        cfg, sim.bs, sim.uav, tpos_m, sim.scale_bps, method="fast", levels=levels
+        cfg,
+        sim.bs,
+        sim.uav,
+        sim.next_train_positions(),
+        sim.scale_bps,
+        method="fast",
+        levels=levels,
     )
     return residual_for(sim.base_action, move, cfg.residual_power)
 
