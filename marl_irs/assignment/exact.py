@@ -106,6 +106,7 @@ def _class_stage(
             t, lb = tc, z
 
     polish(realize_class_counts(w, starts, k_fast), ub * (1.0 - tol))
+    large = n >= SUBCLASS_MIN_SIZE * g  # the within-class spread matters: sub-classes
     for rnd in range(2):
         if lb >= ub * (1.0 - tol):
             break
@@ -116,12 +117,12 @@ def _class_stage(
         if rnd == 0:  # the element LP at sub-class prices: the within-class spread
             for depth in SUBCLASS_DEPTHS:
                 cap = min(ub, blp)
-                if lb >= cap * (1.0 - tol) or (depth and n < SUBCLASS_MIN_SIZE * g):
+                if lb >= cap * (1.0 - tol) or (depth and not large):
                     break
                 blp = min(blp, element_dual_bound(w, subclass_prices(w, starts, cap, depth), cap))
         info["class_lp_bound"] = min(blp, info.get("class_lp_bound", math.inf))
         ub = min(ub, blp)
-        if rnd == 0 and n >= SUBCLASS_MIN_SIZE * g:  # within-class spread: sub-class counts
+        if rnd == 0 and large:  # starts from sub-class counts
             for depth in SUBCLASS_START_DEPTHS:
                 if lb >= ub * (1.0 - tol):
                     break
