@@ -23,9 +23,14 @@ $(STAMP): pyproject.toml | $(BIN)/python
 setup: $(STAMP)
 
 # pytest exit code 5 ("no tests collected") is a failure here, like any non-zero code.
-# One OpenMP thread by default: on 2 shared cores, oversubscribed threads slow torch several-fold.
+# One OpenMP thread per process by default: on 2 shared cores, oversubscribed threads slow torch
+# several-fold. TEST_WORKERS pytest-xdist processes (default 2, one per core of this machine;
+# TEST_WORKERS=0 runs in this process), each test file on one worker (--dist loadfile: module
+# fixtures, such as the trained policies of test_training.py, are built once).
+TEST_WORKERS ?= 2
 test: setup lint
-	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q --durations=15
+	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q --durations=15 \
+		-n $(TEST_WORKERS) --dist loadfile
 
 # ruff, then the layer contract (import-linter, [tool.importlinter] in pyproject.toml)
 lint: setup
