@@ -28,7 +28,14 @@ from marl_irs.config import EnvConfig
 from marl_irs.sim import Simulator
 from marl_irs.training.config import NetworkConfig, OptimConfig, train_config_from_dict
 from marl_irs.training.envs import make_env, observation_dim, resolve_device
-from marl_irs.training.modules import make_actor, make_critic, make_loss, make_optimizer
+from marl_irs.training.modules import (
+    make_actor,
+    make_critic,
+    make_loss,
+    make_optimizer,
+    sac_losses,
+    sac_step,
+)
 
 
 def _sync(dev: torch.device) -> None:
@@ -74,12 +81,8 @@ def sac_rate(n_uav: int, batch_size: int, dev: torch.device, n_updates: int) -> 
     with torch.no_grad():
         rb.extend(env.rollout(cfg.env.horizon, actor, break_when_any_done=False).reshape(-1))
 
-    def step() -> None:
-        out = loss(rb.sample())
-        opt.zero_grad(set_to_none=True)
-        (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
-        opt.step()
-        target.step()
+    def step() -> None:  # the trainer's update (no action penalty, no clipping)
+        sac_step(loss, opt, target, sac_losses(loss, rb.sample())[1])
 
     for _ in range(3):
         step()

@@ -24,7 +24,14 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from marl_irs.training.config import NetworkConfig, OptimConfig, train_config_from_dict
 from marl_irs.training.envs import make_env, observation_dim
-from marl_irs.training.modules import make_actor, make_critic, make_loss, make_optimizer
+from marl_irs.training.modules import (
+    make_actor,
+    make_critic,
+    make_loss,
+    make_optimizer,
+    sac_losses,
+    sac_step,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -60,12 +67,8 @@ def bench(n_uav: int, share: bool, n_updates: int, frames: int) -> dict[str, flo
     collect = n / (time.perf_counter() - t0)
     collector.shutdown()
 
-    def step() -> None:
-        out = loss(rb.sample())
-        opt.zero_grad(set_to_none=True)
-        (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
-        opt.step()
-        target.step()
+    def step() -> None:  # the trainer's update (no action penalty, no clipping)
+        sac_step(loss, opt, target, sac_losses(loss, rb.sample())[1])
 
     for _ in range(5):
         step()

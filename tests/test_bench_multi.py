@@ -194,3 +194,38 @@ def test_fast_gap_uavs_rows():
     assert cells[4] == f"{min(r['ratio'] for r in recs):.4f}"
     with pytest.raises(ValueError, match="every"):
         F.fast_over_exact(2, every=0)
+
+
+def test_class_primal_probe_on_a_small_instance(tmp_path):
+    """``eval/class_primal_probe.py`` (why 8 x 100 x 16 is slow) on 3 UAVs x 16 elements x 6
+    trains, instance 0, whose class stage reaches CP-SAT: the model's optimum is at least what
+    ``exact``'s own CP-SAT call found (to the optimum solve's gap), the proven bound hinted with
+    the optimal counts is at least that optimum, and neither the realised optimal counts nor
+    ``exact``'s assignment exceed it (the class model is a relaxation of eq. 9); the solver
+    is left unwrapped afterwards; the CLI writes the same row to its CSV."""
+    import class_primal_probe as CP
+
+    import marl_irs.assignment.exact as exact_mod
+
+    inner = exact_mod.class_bound_cpsat
+    r = CP.probe(3, 4, 6, 0, REL_GAP)
+    assert exact_mod.class_bound_cpsat is inner
+    assert r is not None and r["own_solutions"] >= 1
+    assert r["own_status"] == r["opt_status"] == r["hinted_status"] == "OPTIMAL"
+    assert r["class_opt_rel"] >= r["own_objective_rel"] - CP.OPT_GAP * (1 + r["class_opt_rel"])
+    assert r["class_opt_rel"] > 1e-2  # this instance: the warm start is far below the optimum
+    assert r["hinted_bound_rel"] >= r["class_opt_rel"] - 1e-12
+    assert r["opt_realised_rel"] <= r["class_opt_rel"] + 1e-9
+    assert r["exact_objective_rel"] <= r["hinted_bound_rel"] + 1e-9
+    assert r["exact_s"] > 0 and r["own_s"] > 0 and r["hinted_s"] > 0
+    assert CP.probe(1, 3, 4, 0, REL_GAP) is None  # one UAV: one class, no class stage
+    out = tmp_path / "probe.csv"
+    argv = ["class_primal_probe.py", "--uavs", "3", "--nx", "4", "--trains", "6",
+            "--instances", "1", "--out", str(out)]  # fmt: skip
+    old, sys.argv = sys.argv, argv
+    try:
+        CP.main()
+    finally:
+        sys.argv = old
+    (row,) = list(csv.DictReader(out.open()))
+    assert float(row["class_opt_rel"]) == pytest.approx(r["class_opt_rel"], rel=1e-12)

@@ -37,7 +37,7 @@ CPSAT_GAP_SHARES = (0.8, 0.1)
 MAX_CLASSES = 64
 #: integer scale of the class model: the warm-start objective maps to about this value
 #: (rounding error per train <= G / scale, relative)
-_SCALE = float(2**30)
+CLASS_MODEL_SCALE = float(2**30)
 
 
 def class_segments(w: np.ndarray) -> np.ndarray:
@@ -58,7 +58,7 @@ def class_counts_of(starts: np.ndarray, t: np.ndarray, m: int) -> np.ndarray:
     return out
 
 
-def _tangents(
+def class_tangents(
     w: np.ndarray, starts: np.ndarray, k0: np.ndarray, ub: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """The class model's tangents (module docstring) at the counts ``k0 [G, M]`` on the weights
@@ -88,7 +88,7 @@ def class_lp_bound(w: np.ndarray, starts: np.ndarray, k0: np.ndarray, ub: float)
     ``m``, ``C_m = sum_g c[g, m]``). ``lam``: the LP's dual prices (revised simplex,
     :func:`.class_lp.lp_counts`); the bound is that expression evaluated in float64 and
     inflated by ``BOUND_SLACK`` (so valid whatever the simplex's rounding)."""
-    tang_c, tang_d = _tangents(w, starts, k0, ub)
+    tang_c, tang_d = class_tangents(w, starts, k0, ub)
     off = tang_c.sum(0)
     sizes = np.diff(starts).astype(np.float64)
     lam = _lp_prices(tang_d, sizes, off)
@@ -214,8 +214,8 @@ def class_bound_cpsat(
 
     g, m = k0.shape
     sizes = np.diff(starts)
-    tang_c, tang_d = _tangents(w, starts, k0, ub)
-    s = _SCALE / max(lb, 1e-300)
+    tang_c, tang_d = class_tangents(w, starts, k0, ub)
+    s = CLASS_MODEL_SCALE / max(lb, 1e-300)
     ci = np.ceil(tang_c * s).astype(np.int64)
     di = np.ceil(tang_d * s).astype(np.int64)
     if not (np.isfinite(tang_c * s).all() and np.abs(ci).max() < 2**50 and di.max() < 2**50):

@@ -56,11 +56,12 @@ from marl_irs.training.loggers import (
     run_identity,
 )
 from marl_irs.training.modules import (
-    action_l2,
     make_actor,
     make_critic,
     make_loss,
     make_optimizer,
+    sac_losses,
+    sac_step,
 )
 from marl_irs.training.progress import Progress, eval_postfix
 from marl_irs.training.safe_io import NonFiniteError, check_finite, first_non_finite
@@ -217,28 +218,15 @@ def train(cfg: TrainConfig, run_dir: Path, *, yaml_text: str | None = None) -> d
                     sums = dict.fromkeys(loss_terms, 0.0)
                     for _ in range(n_updates):
                         sample = buffer.sample()
-                        out = loss(sample)
-                        if cfg.optim.action_l2 > 0:
-                            target = sample.get(TARGET_KEY) if imitate else None
-                            out["action_l2"] = action_l2(loss, sample, target)
-                            out["loss_actor"] = out["loss_actor"] + (
-                                cfg.optim.action_l2 * out["action_l2"]
-                            )
-                        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+                        target = sample.get(TARGET_KEY) if imitate else None
+                        out, total = sac_losses(loss, sample, cfg.optim.action_l2, target)
                         if not bool(torch.isfinite(total)):
                             raise NonFiniteError(
                                 f"run {run_dir}: the SAC loss is {float(total.detach())} at batch "
                                 f"{counters['batches']} (update {counters['updates'] + 1}): "
                                 "the run is stopped (its last checkpoint predates it)"
                             )
-                        optimizer.zero_grad(set_to_none=True)
-                        total.backward()
-                        if cfg.optim.max_grad_norm > 0:
-                            torch.nn.utils.clip_grad_norm_(
-                                loss.parameters(), cfg.optim.max_grad_norm
-                            )
-                        optimizer.step()
-                        target_update.step()
+                        sac_step(loss, optimizer, target_update, total, cfg.optim.max_grad_norm)
                         counters["updates"] += 1
                         for k in sums:
                             sums[k] += float(out[k].detach())

@@ -165,3 +165,35 @@ def action_l2(loss: SACLoss, batch, target: torch.Tensor | None = None) -> torch
     if target is not None:
         action = action - target.to(action.dtype)
     return action.pow(2).sum(-1).mean()
+
+
+def sac_losses(
+    loss: SACLoss, sample, action_l2_weight: float = 0.0, target: torch.Tensor | None = None
+) -> tuple:
+    """The SAC loss terms of one replay ``sample`` (``loss(sample)``) and their total (actor +
+    twin Q + temperature). With ``action_l2_weight > 0`` the action penalty
+    (:func:`action_l2` towards ``target``, ``optim.action_l2``) is stored as
+    ``out["action_l2"]`` and added, weighted, to the actor's loss first."""
+    out = loss(sample)
+    if action_l2_weight > 0:
+        out["action_l2"] = action_l2(loss, sample, target)
+        out["loss_actor"] = out["loss_actor"] + action_l2_weight * out["action_l2"]
+    return out, out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+
+
+def sac_step(
+    loss: SACLoss,
+    optimizer: torch.optim.Optimizer,
+    target_update: SoftUpdate,
+    total: torch.Tensor,
+    max_grad_norm: float = 0.0,
+) -> None:
+    """One gradient step on ``total`` (:func:`sac_losses`): zero the gradients, backpropagate,
+    clip their global norm to ``max_grad_norm`` (``> 0``; ``optim.max_grad_norm``), step the
+    optimizer, then the target critics' soft update."""
+    optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    if max_grad_norm > 0:
+        torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
+    optimizer.step()
+    target_update.step()
