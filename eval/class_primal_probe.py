@@ -45,6 +45,7 @@ from marl_irs.assignment.cpsat import deterministic_params  # noqa: E402
 from marl_irs.assignment.heuristics import local_search  # noqa: E402
 from marl_irs.assignment.multiclass import (  # noqa: E402
     CLASS_MODEL_SCALE,
+    class_model,
     class_tangents,
     realize_class_counts,
 )
@@ -85,24 +86,13 @@ def record_first_class_model(w: np.ndarray, rel_gap: float) -> tuple[dict | None
 def class_model_cpsat(
     ci: np.ndarray, di: np.ndarray, sizes: np.ndarray, hint: np.ndarray, gap: float, work: float
 ) -> dict:
-    """The class model of ``class_bound_cpsat`` on the integer offsets ``ci`` and slopes ``di``
-    ``[G, M]`` (one worker, seed 0, ``work`` deterministic seconds, stop at ``gap``), hinted
-    with the counts ``hint``: status, wall time, objective and bound (integer units), the
-    number of improving solutions and the best counts."""
+    """The class model of ``class_bound_cpsat`` (``multiclass.class_model``) on the integer
+    offsets ``ci`` and slopes ``di`` ``[G, M]`` (one worker, seed 0, ``work`` deterministic
+    seconds, stop at ``gap``), hinted with the counts ``hint``: status, wall time, objective
+    and bound (integer units), the number of improving solutions and the best counts."""
     from ortools.sat.python import cp_model
 
-    g, m = di.shape
-    model = cp_model.CpModel()
-    k = [[model.new_int_var(0, int(sizes[c]), "") for _ in range(m)] for c in range(g)]
-    for c in range(g):
-        model.add(sum(k[c]) == int(sizes[c]))
-        for j in range(m):
-            model.add_hint(k[c][j], int(hint[c, j]))
-    z = model.new_int_var(0, int((ci + di * sizes[:, None]).sum(0).min()), "Z")
-    for j in range(m):
-        terms = cp_model.LinearExpr.weighted_sum([k[c][j] for c in range(g)], di[:, j].tolist())
-        model.add(terms + int(ci[:, j].sum()) >= z)
-    model.maximize(z)
+    model, k = class_model(ci, di, sizes, hint)
 
     class Count(cp_model.CpSolverSolutionCallback):
         def __init__(self) -> None:

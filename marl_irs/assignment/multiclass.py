@@ -187,6 +187,31 @@ def _lp_prices(h: np.ndarray, sizes: np.ndarray, off: np.ndarray) -> np.ndarray:
     return lam
 
 
+def class_model(ci: np.ndarray, di: np.ndarray, sizes: np.ndarray, hint: np.ndarray) -> tuple:
+    """The class model (module docstring) as a CP-SAT model on integer offsets ``ci`` and slopes
+    ``di [G, M]`` (the tangents scaled and rounded up, so that its bound stays valid) for
+    classes of ``sizes [G]`` elements, hinted with the counts ``hint [G, M]``: ``max Z`` s.t.
+    ``sum_g (ci[g, m] + di[g, m] k[g, m]) >= Z`` for every train and ``sum_m k[g, m] =
+    sizes[g]``. Returns the model and its count variables ``k[g][m]`` (``k`` first, then
+    ``Z``, in the model's variable order)."""
+    from ortools.sat.python import cp_model
+
+    g, m = di.shape
+    model = cp_model.CpModel()
+    k = [[model.new_int_var(0, int(sizes[c]), "") for _ in range(m)] for c in range(g)]
+    for c in range(g):
+        model.add(sum(k[c]) == int(sizes[c]))
+        for j in range(m):
+            model.add_hint(k[c][j], int(hint[c, j]))
+    zmax = int((ci + di * sizes[:, None]).sum(0).min())
+    z = model.new_int_var(0, max(zmax, 0), "Z")
+    for j in range(m):
+        row = cp_model.LinearExpr.weighted_sum([k[c][j] for c in range(g)], di[:, j].tolist())
+        model.add(row + int(ci[:, j].sum()) >= z)
+    model.maximize(z)
+    return model, k
+
+
 def class_bound_cpsat(
     w: np.ndarray,
     starts: np.ndarray,
@@ -220,23 +245,7 @@ def class_bound_cpsat(
     di = np.ceil(tang_d * s).astype(np.int64)
     if not (np.isfinite(tang_c * s).all() and np.abs(ci).max() < 2**50 and di.max() < 2**50):
         return math.inf, None, "SKIPPED"
-    model = cp_model.CpModel()
-    k = [[model.new_int_var(0, int(sizes[c]), "") for _ in range(m)] for c in range(g)]
-    for c in range(g):
-        model.add(sum(k[c]) == int(sizes[c]))
-        for j in range(m):
-            model.add_hint(k[c][j], int(k0[c, j]))
-    zmax = int((ci + di * sizes[:, None]).sum(0).min())
-    z = model.new_int_var(0, max(zmax, 0), "Z")
-    for j in range(m):
-        model.add(
-            cp_model.LinearExpr.weighted_sum(
-                [k[c][j] for c in range(g)], [int(v) for v in di[:, j]]
-            )
-            + int(ci[:, j].sum())
-            >= z
-        )
-    model.maximize(z)
+    model, k = class_model(ci, di, sizes, k0)
     solver = cp_model.CpSolver()
     share = gap_share * rel_gap
     deterministic_params(solver.parameters, work_limit, time_limit_s, max(share, 0.0), seed)
