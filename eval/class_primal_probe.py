@@ -46,7 +46,7 @@ from marl_irs.assignment.heuristics import local_search  # noqa: E402
 from marl_irs.assignment.multiclass import (  # noqa: E402
     CLASS_MODEL_SCALE,
     class_model,
-    class_tangents,
+    class_model_coefficients,
     realize_class_counts,
 )
 
@@ -58,20 +58,15 @@ WORK = exact_mod.DEFAULT_WORK_LIMIT
 
 
 def record_first_class_model(w: np.ndarray, rel_gap: float) -> tuple[dict | None, object]:
-    """``solve(w, "exact", rel_gap=rel_gap)`` with ``class_bound_cpsat`` wrapped: the arguments
-    and result of its first call (``None`` if the class stage did not call CP-SAT) and the
+    """``solve(w, "exact", rel_gap=rel_gap)`` with ``class_bound_cpsat`` wrapped: the model's
+    arguments at its first call (``None`` if the class stage did not call CP-SAT) and the
     assignment."""
     calls: list[dict] = []
     inner = exact_mod.class_bound_cpsat
 
     def spy(w_, starts, k0, lb, ub, gap, work, left, seed, share):
-        t0 = time.perf_counter()
-        out = inner(w_, starts, k0, lb, ub, gap, work, left, seed, share)
-        calls.append(
-            dict(starts=starts, k0=k0.copy(), lb=lb, ub=ub, share=share, rel_gap=gap,
-                 status=out[2], time_s=time.perf_counter() - t0)
-        )  # fmt: skip
-        return out
+        calls.append(dict(starts=starts, k0=k0.copy(), lb=lb, ub=ub, share=share))
+        return inner(w_, starts, k0, lb, ub, gap, work, left, seed, share)
 
     exact_mod.class_bound_cpsat = spy
     try:
@@ -129,9 +124,7 @@ def probe(uavs: int, nx: int, m: int, seed: int, rel_gap: float) -> dict | None:
         return None
     starts, k0, lb, ub = call["starts"], call["k0"], call["lb"], call["ub"]
     sizes = np.diff(starts)
-    tc, td = class_tangents(w, starts, k0, ub)
-    s = CLASS_MODEL_SCALE / lb
-    ci, di = np.ceil(tc * s).astype(np.int64), np.ceil(td * s).astype(np.int64)
+    ci, di, _ = class_model_coefficients(w, starts, k0, lb, ub)
     share = call["share"] * rel_gap
     own = class_model_cpsat(ci, di, sizes, k0, share, WORK)
     opt = class_model_cpsat(ci, di, sizes, k0, OPT_GAP, OPT_WORK)
@@ -159,7 +152,7 @@ def probe(uavs: int, nx: int, m: int, seed: int, rel_gap: float) -> dict | None:
     )
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--uavs", type=int, default=8, help="UAVs (>= 2)")
     ap.add_argument("--nx", type=int, default=10, help="elements per UAV side (nx x nx)")
@@ -167,7 +160,7 @@ def main() -> None:
     ap.add_argument("--instances", type=int, default=16, help="instances 0 .. n-1")
     ap.add_argument("--rel-gap", type=float, default=1e-3, help="exact's rel_gap, in (0, 1)")
     ap.add_argument("--out", type=Path, default=None, help="CSV of the rows (optional)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     for name, val, lo in (("uavs", args.uavs, 2), ("nx", args.nx, 1), ("trains", args.trains, 2),
                           ("instances", args.instances, 1)):  # fmt: skip
         if val < lo:

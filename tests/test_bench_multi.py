@@ -220,12 +220,6 @@ def test_class_primal_probe_on_a_small_instance(tmp_path):
     assert r["exact_s"] > 0 and r["own_s"] > 0 and r["hinted_s"] > 0
     assert CP.probe(1, 3, 4, 0, REL_GAP) is None  # one UAV: one class, no class stage
     out = tmp_path / "probe.csv"
-    argv = ["class_primal_probe.py", "--uavs", "3", "--nx", "4", "--trains", "6",
-            "--instances", "1", "--out", str(out)]  # fmt: skip
-    old, sys.argv = sys.argv, argv
-    try:
-        CP.main()
-    finally:
-        sys.argv = old
+    CP.main(["--uavs", "3", "--nx", "4", "--trains", "6", "--instances", "1", "--out", str(out)])
     (row,) = list(csv.DictReader(out.open()))
     assert float(row["class_opt_rel"]) == pytest.approx(r["class_opt_rel"], rel=1e-12)

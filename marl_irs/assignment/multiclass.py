@@ -58,7 +58,7 @@ def class_counts_of(starts: np.ndarray, t: np.ndarray, m: int) -> np.ndarray:
     return out
 
 
-def class_tangents(
+def _tangents(
     w: np.ndarray, starts: np.ndarray, k0: np.ndarray, ub: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """The class model's tangents (module docstring) at the counts ``k0 [G, M]`` on the weights
@@ -88,7 +88,7 @@ def class_lp_bound(w: np.ndarray, starts: np.ndarray, k0: np.ndarray, ub: float)
     ``m``, ``C_m = sum_g c[g, m]``). ``lam``: the LP's dual prices (revised simplex,
     :func:`.class_lp.lp_counts`); the bound is that expression evaluated in float64 and
     inflated by ``BOUND_SLACK`` (so valid whatever the simplex's rounding)."""
-    tang_c, tang_d = class_tangents(w, starts, k0, ub)
+    tang_c, tang_d = _tangents(w, starts, k0, ub)
     off = tang_c.sum(0)
     sizes = np.diff(starts).astype(np.float64)
     lam = _lp_prices(tang_d, sizes, off)
@@ -187,6 +187,23 @@ def _lp_prices(h: np.ndarray, sizes: np.ndarray, off: np.ndarray) -> np.ndarray:
     return lam
 
 
+def class_model_coefficients(
+    w: np.ndarray, starts: np.ndarray, k0: np.ndarray, lb: float, ub: float
+) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """The class model's integer offsets ``ci`` and slopes ``di [G, M]``: its tangents at the
+    counts ``k0`` on the weights capped at ``ub`` (:func:`_tangents`), scaled by
+    ``s = CLASS_MODEL_SCALE / lb`` (so the objective ``lb`` maps to the scale) and rounded up
+    (so that the integer model's bound divided by ``s`` stays valid); with ``s``. ``None``
+    where they do not fit CP-SAT's integers (not finite, or ``>= 2**50``)."""
+    tang_c, tang_d = _tangents(w, starts, k0, ub)
+    s = CLASS_MODEL_SCALE / max(lb, 1e-300)
+    ci = np.ceil(tang_c * s).astype(np.int64)
+    di = np.ceil(tang_d * s).astype(np.int64)
+    if not (np.isfinite(tang_c * s).all() and np.abs(ci).max() < 2**50 and di.max() < 2**50):
+        return None
+    return ci, di, s
+
+
 def class_model(ci: np.ndarray, di: np.ndarray, sizes: np.ndarray, hint: np.ndarray) -> tuple:
     """The class model (module docstring) as a CP-SAT model on integer offsets ``ci`` and slopes
     ``di [G, M]`` (the tangents scaled and rounded up, so that its bound stays valid) for
@@ -238,14 +255,11 @@ def class_bound_cpsat(
     from ortools.sat.python import cp_model
 
     g, m = k0.shape
-    sizes = np.diff(starts)
-    tang_c, tang_d = class_tangents(w, starts, k0, ub)
-    s = CLASS_MODEL_SCALE / max(lb, 1e-300)
-    ci = np.ceil(tang_c * s).astype(np.int64)
-    di = np.ceil(tang_d * s).astype(np.int64)
-    if not (np.isfinite(tang_c * s).all() and np.abs(ci).max() < 2**50 and di.max() < 2**50):
+    coefficients = class_model_coefficients(w, starts, k0, lb, ub)
+    if coefficients is None:
         return math.inf, None, "SKIPPED"
-    model, k = class_model(ci, di, sizes, k0)
+    ci, di, s = coefficients
+    model, k = class_model(ci, di, np.diff(starts), k0)
     solver = cp_model.CpSolver()
     share = gap_share * rel_gap
     deterministic_params(solver.parameters, work_limit, time_limit_s, max(share, 0.0), seed)
