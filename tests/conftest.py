@@ -42,6 +42,9 @@ def _compiled_kernels_warm():
     from marl_irs.assignment.heuristics import local_search  # its compiled steps
 
     local_search(rng.random((8, 3)), np.zeros(8, dtype=np.int64), np.inf, np.inf)
+    from marl_irs.assignment.multiclass import realize_class_counts  # its compiled selection
+
+    realize_class_counts(rng.random((4, 2)), np.array([0, 2, 4]), np.array([[1, 1], [2, 0]]))
     yield
 
 

@@ -16,7 +16,7 @@ from marl_irs.assignment import exact
 from marl_irs.assignment.api import solve_fast_unchecked
 from marl_irs.assignment.bounds import lp_newton, prefix_sums, split_bound
 from marl_irs.assignment.counts import blocks_to_trains, class_swaps, fill_class, first_extreme
-from marl_irs.assignment.heuristics import greedy_pick
+from marl_irs.assignment.heuristics import greedy_pick, local_search
 from marl_irs.assignment.refine import fast_batched
 from marl_irs.channel import ChannelParams, element_weights, served_weight
 
@@ -540,3 +540,38 @@ def test_fast_unchecked_equals_solve_fast():
         torch.testing.assert_close(a.bound, b.bound, rtol=0, atol=0)
     with pytest.raises(ValueError, match="more trains than elements"):
         solve_fast_unchecked(torch.rand(3, 5))
+
+
+def test_local_search_takes_the_swap_a_move_cannot_match():
+    """By hand: train 1 (0.2) is the worst. The best move gives it element 0 (min(3 - 2,
+    0.2 + 2.5) = 1); the swap of element 0 for element 2 reaches min(0.2 + 2.5 - 0.2,
+    3 - 2 + 1.9) = 2.5, and from there no move or swap lifts the minimum."""
+    w = np.array([[2.0, 2.5], [1.0, 0.1], [1.9, 0.2]])
+    t = local_search(w, np.array([0, 0, 1]), math.inf, math.inf)
+    assert t.tolist() == [1, 0, 0]
+    np.testing.assert_allclose(np.bincount(t, w[np.arange(3), t], 2), [2.9, 2.5])
+    # moves only, on identical elements: the worst train takes the lowest index first
+    t = local_search(np.ones((3, 2)), np.zeros(3, dtype=np.int64), math.inf, math.inf)
+    assert t.tolist() == [1, 0, 0]
+    # a target already met: nothing moves
+    t0 = np.array([0, 0, 1])
+    assert local_search(w, t0, 0.2, math.inf).tolist() == t0.tolist()
+
+
+@pytest.mark.parametrize("k_swap", [0, 2, 48])
+def test_local_search_ends_where_no_move_lifts_the_worst_train(k_swap):
+    """Random and tied weights: the minimum never falls, and where the search stops no single
+    move of an element to the worst train lifts the minimum (moves are searched exhaustively;
+    swaps among the ``k_swap`` best-ranked candidates)."""
+    rng = np.random.default_rng(3)
+    for it in range(60):
+        n, m = int(rng.integers(3, 40)), int(rng.integers(2, 6))
+        w = rng.random((n, m)) if it % 2 else np.round(rng.random((n, m)) * 3) / 3
+        t0 = rng.integers(0, m, n)
+        t = local_search(w, t0, math.inf, math.inf, k_swap=k_swap)
+        s0 = np.bincount(t0, w[np.arange(n), t0], m)
+        s = np.bincount(t, w[np.arange(n), t], m)
+        assert s.min() >= s0.min()
+        m0 = int(np.argmin(s))
+        for a in np.flatnonzero(t != m0):
+            assert not min(s[t[a]] - w[a, t[a]], s[m0] + w[a, m0]) > s[m0] * (1 + 1e-12)

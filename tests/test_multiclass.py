@@ -261,3 +261,24 @@ def test_multi_uav_product_form_kernels_equal_torch_ops(n_uav, n_train):
     torch.testing.assert_close(s_k, s_t, rtol=2e-6, atol=0)
     w = channel_weights(cfg, sim.bs, sim.uav, tpos).double()
     torch.testing.assert_close(s_k.double(), served_weight(w, t_k), rtol=2e-6, atol=0)
+
+
+def test_realize_class_counts_by_hand_and_its_counts_on_random_classes():
+    """By hand: one class of 3 elements, train 0 takes 1 and train 1 takes 2. Relative to the
+    class means (4/3 each) the scores are 0, +-0.375: train 0 (fewer) picks first, element 1;
+    identical elements go in index order. On random classes every train gets its counts."""
+    w = np.array([[1.0, 1.0], [2.0, 1.0], [1.0, 2.0]])
+    assert realize_class_counts(w, np.array([0, 3]), np.array([[1, 2]])).tolist() == [1, 0, 1]
+    t = realize_class_counts(np.ones((4, 2)), np.array([0, 4]), np.array([[1, 3]]))
+    assert t.tolist() == [0, 1, 1, 1]
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        g, m = int(rng.integers(1, 5)), int(rng.integers(1, 6))
+        sizes = rng.integers(1, 30, g)
+        starts = np.concatenate([[0], np.cumsum(sizes)])
+        kk = np.stack([np.bincount(rng.integers(0, m, s), minlength=m) for s in sizes])
+        t = realize_class_counts(rng.random((int(starts[-1]), m)), starts, kk)
+        cls = np.repeat(np.arange(g), sizes)
+        got = np.zeros((g, m), dtype=np.int64)
+        np.add.at(got, (cls, t), 1)
+        assert np.array_equal(got, kk)

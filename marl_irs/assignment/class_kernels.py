@@ -358,3 +358,31 @@ def swaps_kernel(kk, h, cst, rounds):  # pragma: no cover - compiled
     iws = np.zeros((2, mx), np.int64)
     for i in range(bsz):
         _trades(kk[i], h[i], cst, rounds, ws, iws)
+
+
+@numba.njit(cache=True)
+def realize_kernel(score, starts, kk, t):  # pragma: no cover - compiled
+    """The selection of :func:`.multiclass.realize_class_counts`: within every class
+    ``starts[c]:starts[c + 1]``, the trains in increasing order of ``kk[c]`` (int64, stable)
+    take the ``kk[c, j]`` free elements of highest ``score[:, j]`` (stable: ties the lower
+    index first) into ``t``."""
+    for c in range(starts.size - 1):
+        lo = starts[c]
+        size = starts[c + 1] - lo
+        free = np.ones(size, np.bool_)
+        idx = np.empty(size, np.int64)
+        key = np.empty(size)
+        for j in np.argsort(kk[c], kind="mergesort"):
+            if kk[c, j] == 0:
+                continue
+            nf = 0
+            for i in range(size):
+                if free[i]:
+                    idx[nf] = i
+                    key[nf] = -score[lo + i, j]
+                    nf += 1
+            o = np.argsort(key[:nf], kind="mergesort")
+            for q in range(min(kk[c, j], nf)):
+                e = idx[o[q]]
+                t[lo + e] = j
+                free[e] = False

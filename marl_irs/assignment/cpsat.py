@@ -3,6 +3,7 @@ into integer counts), on ceil-scaled integer weights."""
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -12,6 +13,25 @@ from marl_irs.assignment.base import BOUND_SLACK
 
 #: CP-SAT integer scale: objective values around 2**40 (rounding error <= N / 2**40 relative).
 _CPSAT_SCALE = float(2**40)
+
+
+@functools.cache
+def _model_class() -> type:
+    from ortools.sat.python import cp_model
+
+    class Model(cp_model.CpModel):
+        def _add_pre_pep8_methods(self) -> None:  # the camel-case aliases: not used here
+            pass
+
+    return Model
+
+
+def new_model():
+    """An empty CP-SAT model (a ``cp_model.CpModel``) without OR-Tools' pre-PEP 8 aliases: its
+    constructor otherwise sets a camel-case copy of every ``add_``/``new_``/``clear_`` method on
+    each instance (~0.35 ms, a quarter of building the class model of 4 UAVs x 8 trains). The
+    model and what the solver does with it are the same."""
+    return _model_class()()
 
 
 def deterministic_params(
@@ -58,7 +78,7 @@ def solve_cpsat(
     s = _CPSAT_SCALE / max(lb, ub * 1e-6, 1e-300)
     wi = (np.floor(rows * s) + 1).astype(np.int64)
     c = rows.shape[0]
-    model = cp_model.CpModel()
+    model = new_model()
     # y[c][j]: elements of class c given to train j
     hint_y = np.zeros((c, m), dtype=np.int64)
     np.add.at(hint_y, (inv, hint), 1)

@@ -23,10 +23,11 @@ import math
 import numpy as np
 
 from marl_irs.assignment.base import BOUND_SLACK
+from marl_irs.assignment.class_kernels import realize_kernel
 from marl_irs.assignment.class_lp import lp_counts
 from marl_irs.assignment.classes import FAST_CLASS_RTOL
 from marl_irs.assignment.counts_np import class_counts_np
-from marl_irs.assignment.cpsat import deterministic_params
+from marl_irs.assignment.cpsat import deterministic_params, new_model
 
 #: CP-SAT stops the class model at this share of ``rel_gap`` in the class stage's first and
 #: second pass (the rest is left for the realisation's loss against the model): a loose first
@@ -214,12 +215,13 @@ def class_model(ci: np.ndarray, di: np.ndarray, sizes: np.ndarray, hint: np.ndar
     from ortools.sat.python import cp_model
 
     g, m = di.shape
-    model = cp_model.CpModel()
+    model = new_model()
     k = [[model.new_int_var(0, int(sizes[c]), "") for _ in range(m)] for c in range(g)]
     for c in range(g):
-        model.add(sum(k[c]) == int(sizes[c]))
-        for j in range(m):
-            model.add_hint(k[c][j], int(hint[c, j]))
+        model.add(cp_model.LinearExpr.sum(k[c]) == int(sizes[c]))
+    hint_proto = model.model_proto.solution_hint  # what add_hint appends to, all at once
+    hint_proto.vars.extend([x.index for row in k for x in row])
+    hint_proto.values.extend(np.asarray(hint, dtype=np.int64).reshape(-1).tolist())
     zmax = int((ci + di * sizes[:, None]).sum(0).min())
     z = model.new_int_var(0, max(zmax, 0), "Z")
     for j in range(m):
@@ -277,19 +279,11 @@ def realize_class_counts(w: np.ndarray, starts: np.ndarray, kk: np.ndarray) -> n
     class, trains in increasing order of count take the elements they value most relative to
     the class mean (``w[n, m] / mean_g w[:, m]`` minus the element's mean of that over the
     trains), so that elements good for every train (a stronger BS hop) are shared out."""
-    t = np.empty(w.shape[0], dtype=np.int64)
+    score = np.empty(w.shape)
     for c in range(starts.size - 1):
-        lo, hi = int(starts[c]), int(starts[c + 1])
-        wc = w[lo:hi]
+        wc = w[starts[c] : starts[c + 1]]
         rel = wc / np.maximum(wc.mean(0), 1e-300)
-        score = rel - rel.mean(1, keepdims=True)
-        free = np.ones(hi - lo, dtype=bool)
-        for j in np.argsort(kk[c], kind="stable"):
-            need = int(kk[c, j])
-            if need == 0:
-                continue
-            idx = np.flatnonzero(free)
-            pick = idx[np.argsort(-score[idx, j], kind="stable")[:need]]
-            t[lo + pick] = j
-            free[pick] = False
+        score[starts[c] : starts[c + 1]] = rel - rel.mean(1, keepdims=True)
+    t = np.zeros(w.shape[0], dtype=np.int64)
+    realize_kernel(score, np.asarray(starts, np.int64), np.asarray(kk, np.int64), t)  # compiled
     return t
