@@ -31,10 +31,9 @@ def _top_into(src, lo, hi, r, k, out, rk):  # pragma: no cover - compiled
         if cnt == k and not v > rk[k - 1]:
             continue
         p = cnt if cnt < k else k - 1  # insertion point: after every entry with r >= v
-        while p > 0 and rk[p - 1] < v:
-            if p < k:
-                rk[p] = rk[p - 1]
-                out[p] = out[p - 1]
+        while p > 0 and rk[p - 1] < v:  # p <= k - 1 throughout
+            rk[p] = rk[p - 1]
+            out[p] = out[p - 1]
             p -= 1
         rk[p] = v
         out[p] = src[lo + i]
