@@ -136,6 +136,11 @@ def test_baselines_ignore_the_policys_action_and_observation_parametrisation(
     )
     residual = train_config_from_dict(raw)
     assert baseline_cache.cache_key(residual) == baseline_cache.cache_key(plain)
+    finer = _tiny(**kw)
+    finer["env"].update(action_base="greedy", base_levels=5)  # a finer base: the same entry
+    assert baseline_cache.cache_key(train_config_from_dict(finer)) == baseline_cache.cache_key(
+        plain
+    )
     raw["env"]["n_train"] = 2
     assert baseline_cache.cache_key(train_config_from_dict(raw)) != baseline_cache.cache_key(plain)
     first = Evaluator(plain, tmp_path)

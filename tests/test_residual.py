@@ -132,3 +132,59 @@ def test_base_scores_end_the_observation_with_the_candidates_relative_scores(n_u
         EnvConfig(base_scores=True)
     with pytest.raises(ConfigError, match="env.base_scores"):
         EnvConfig(action_base="greedy", base_scores=1)
+
+
+@pytest.mark.parametrize("n_uav", [1, 2])
+def test_finer_base_flies_the_five_level_lookahead_with_its_125_scores(n_uav) -> None:
+    """``base_levels = 5``: the base is the one-step lookahead over 5 values per axis, so a
+    zero residual flies ``GreedyController(levels=5)`` exactly; with ``base_scores`` the
+    observation ends with the move and its 125 candidates' relative scores (by hand from
+    :func:`greedy_moves`), and the chosen candidate's score is 0."""
+    from marl_irs.sim.lookahead import greedy_directions
+    from marl_irs.sim.rules import observation_extra, observation_layout
+
+    plain = EnvConfig(layout="random", n_uav=n_uav, n_train=3, channel=SMALL, horizon=6)
+    cfg = plain.replace(action_base="greedy", base_levels=5, base_scores=True)
+    assert observation_extra(cfg) == 3 + 125
+    lay = observation_layout(cfg)
+    assert lay["greedy_scores"].stop - lay["greedy_scores"].start == 125
+    sim = Simulator(cfg, 3, seed=2)
+    obs = sim.reset(seed=2)
+    assert obs.shape[-1] == sim.obs_dim == Simulator(plain, 3, seed=2).obs_dim + 128
+    tpos_m, _ = sim.train_positions(sim.trains.advanced(cfg.dt_s).s_m)
+    g, _, score = greedy_moves(
+        cfg, sim.bs, sim.uav, tpos_m, sim.scale_bps, "fast", levels=5, scores=True
+    )
+    best = score.amax(-1, keepdim=True)
+    want = ((score - best) / best.abs().clamp_min(0.01)).clamp_min(-1.0)
+    torch.testing.assert_close(obs[..., lay["greedy_move"]].double(), g.double())
+    torch.testing.assert_close(obs[..., lay["greedy_scores"]].double(), want.double())
+    cand = greedy_directions(torch.float64, "cpu", levels=5)
+    chosen = (cand[None, None] == g.double()[:, :, None]).all(-1).float().argmax(-1)
+    assert torch.equal(
+        obs[..., lay["greedy_scores"]].gather(-1, chosen.unsqueeze(-1)), torch.zeros(3, n_uav, 1)
+    )
+    # a zero residual flies the 5-level lookahead; the 5-level controller's moves map back
+    five = rollout(Simulator(plain, 3, seed=2), GreedyController(method="fast", levels=5), seed=2)
+    sim.reset(seed=2)
+    path = [sim.uav.clone()]
+    for _ in range(sim.horizon):
+        sim.step(torch.zeros(3, n_uav, 3))
+        path.append(sim.uav.clone())
+    torch.testing.assert_close(torch.stack(path), five.positions.to(sim.dtype), rtol=0, atol=0)
+    # ... and it is not greedy's 27-move path on these layouts (the test can fail)
+    three = rollout(Simulator(plain, 3, seed=2), GreedyController(method="fast"), seed=2)
+    assert not torch.equal(three.positions, five.positions)
+    # without the scores only the move is appended
+    assert Simulator(cfg.replace(base_scores=False), 3, seed=2).obs_dim == sim.obs_dim - 125
+
+
+def test_bad_base_levels_are_refused() -> None:
+    for bad, msg in ((4, "must be odd"), (11, "out of range"), (1, "out of range")):
+        with pytest.raises(ConfigError, match=f"env.base_levels.*{msg}"):
+            EnvConfig(action_base="greedy", base_levels=bad)
+    with pytest.raises(ConfigError, match="env.base_levels"):
+        EnvConfig(action_base="greedy", base_levels=True)
+    with pytest.raises(ConfigError, match="env.base_levels = 5 needs env.action_base"):
+        EnvConfig(base_levels=5)
+    assert EnvConfig(action_base="greedy", base_levels=9).base_levels == 9

@@ -80,4 +80,5 @@ hillclimb_steps: 20       # hillclimb: T_max, steps per episode (truncation), in
 observation: absolute     # absolute: area-frame positions in index order (the paper's) | relative: own frame, trains and other UAVs as tokens (set policies, network.arch=set)
 action_base: none         # none: the action is the move | greedy: residual, move = greedy lookahead's g + 2 a (clipped), g appended to the observation
 residual_power: 1.0       # greedy base: move = g + 2 sign(a)|a|^p, p in [1, 5] (1 linear; 3 finer corrections near greedy)
-base_scores: false        # greedy base: observations also end with its 27 candidate moves' scores relative to the best
+base_scores: false        # greedy base: observations also end with its 27 candidate moves' scores relative to the best (base_levels^3 of them)
+base_levels: 3            # greedy base: the lookahead's values per axis, odd in [3, 9]: 3 = greedy's 27 moves; 5 = a finer base of 125 (~5x the planning per step)

@@ -141,7 +141,13 @@ class EnvConfig:
         base_scores: with ``action_base = "greedy"``, every observation also ends with the
             greedy lookahead's scores of its 27 candidate moves, relative to the best one
             (:func:`marl_irs.sim.residual.base_moves`): the one-step reward landscape around
-            ``g`` that a finer move can interpolate (default ``False``).
+            ``g`` that a finer move can interpolate (default ``False``); with ``base_levels``
+            ``L`` its ``L^3`` candidates' scores.
+        base_levels: with ``action_base = "greedy"``, the values per axis of the lookahead
+            whose move ``g`` is the base (:func:`marl_irs.sim.greedy_moves`): 3 (greedy's
+            ``{-1, 0, 1}^3``, 27 candidates, the default) or an odd ``L`` in ``[5, 9]`` (``L^3``
+            candidates evenly spaced in ``[-1, 1]^3``: 5 gives 125, a finer base that costs
+            ~``L^3 / 27`` times greedy's planning per step; docs/model.md, "Residual actions").
     """
 
     n_uav: int = 1
@@ -173,6 +179,7 @@ class EnvConfig:
     action_base: str = "none"
     residual_power: float = 1.0
     base_scores: bool = False
+    base_levels: int = 3
 
     def __post_init__(self) -> None:
         self.validate()
@@ -245,6 +252,17 @@ class EnvConfig:
             raise ConfigError(
                 f"{prefix}.base_scores = true needs {prefix}.action_base = 'greedy' (the scores"
                 f" are the greedy lookahead's), got {self.action_base!r}"
+            )
+        num_field(self, prefix, "base_levels", lo=3, hi=9, integer=True)
+        if self.base_levels % 2 == 0:
+            raise ConfigError(
+                f"{prefix}.base_levels = {self.base_levels!r} must be odd, in [3, 9] (the"
+                " lookahead's values per axis include 0, hovering)"
+            )
+        if self.base_levels != 3 and self.action_base != "greedy":
+            raise ConfigError(
+                f"{prefix}.base_levels = {self.base_levels!r} needs {prefix}.action_base ="
+                f" 'greedy' (it sets the residual's base), got {self.action_base!r}"
             )
 
     @property

@@ -40,10 +40,13 @@ def base_moves(
     """The greedy move ``g [B, U, 3]`` of UAVs at ``uav_m`` for the next slot (the trains at
     ``tpos_m [B, M, 3]``, their positions then: ``Simulator.next_train_positions``) and the
     values every observation ends with:
-    ``g``, and with ``cfg.base_scores`` the 27 candidates' scores ``s`` relative to the best
-    one ``s*``, ``max(-1, (s - s*) / max(|s*|, 0.01))`` (0: as good as ``g``; -1: worse by
-    the whole best score or more), ``[B, U, 3 (+ 27)]``."""
-    g, _, score = greedy_moves(cfg, bs_m, uav_m, tpos_m, scale_bps, method="fast", scores=True)
+    ``g``, and with ``cfg.base_scores`` the ``L^3`` candidates' scores ``s`` relative to the
+    best one ``s*``, ``max(-1, (s - s*) / max(|s*|, 0.01))`` (0: as good as ``g``; -1: worse
+    by the whole best score or more), ``[B, U, 3 (+ L^3)]``. ``L = cfg.base_levels`` values
+    per axis (3: greedy's 27 moves; 5: a finer base of 125)."""
+    g, _, score = greedy_moves(
+        cfg, bs_m, uav_m, tpos_m, scale_bps, method="fast", levels=cfg.base_levels, scores=True
+    )
     if not cfg.base_scores:
         return g, g
     best = score.amax(-1, keepdim=True)

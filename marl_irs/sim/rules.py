@@ -335,10 +335,11 @@ def observation_layout(cfg: EnvConfig) -> dict[str, slice]:
 
 def observation_extra(cfg: EnvConfig) -> int:
     """Values after the observation's tail: 3 (the greedy move) with ``action_base =
-    "greedy"``, plus 27 (its candidates' scores) with ``base_scores``, else 0."""
+    "greedy"``, plus ``base_levels^3`` (its candidates' scores: 27 by default) with
+    ``base_scores``, else 0."""
     if cfg.action_base != "greedy":
         return 0
-    return 3 + (27 if cfg.base_scores else 0)
+    return 3 + (cfg.base_levels**3 if cfg.base_scores else 0)
 
 
 def observation_size(cfg: EnvConfig) -> int:

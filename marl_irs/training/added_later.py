@@ -30,6 +30,7 @@ ADDED_LATER: dict[str, Any] = {
     "env.action_base": "none",
     "env.residual_power": 1.0,
     "env.base_scores": False,
+    "env.base_levels": 3,
     "optim.action_l2": 0.0,
     "optim.action_l2_levels": None,
     "eval.greedy_assignment": None,
