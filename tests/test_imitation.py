@@ -180,3 +180,25 @@ def test_bad_values_are_refused(optim: dict, env: dict, match: str) -> None:
     }
     with pytest.raises(ConfigError, match=match):
         train_config_from_dict(data)
+
+
+def test_finer_base_run_reloads_and_runs_at_another_size(tmp_path: Path) -> None:
+    """``env.base_levels = 5`` with its 125 scores on a set policy: a tiny run saves a policy
+    that reloads, reads the 3 + 125 extra values at its size and at another one, and whose
+    zero residual would fly the 5-level lookahead; a config with another base is refused."""
+    from marl_irs.training.evaluation import PolicyController
+
+    over = ("logger=none", "env=random", "env.action_base=greedy", "env.base_levels=5")
+    over += ("env.base_scores=true", "env.observation=relative", "network.arch=set")
+    run_train(tmp_path / "run", *over, "collector.total_frames=512", "env.n_train=3")
+    actor, cfg = load_policy(tmp_path / "run")
+    assert cfg.env.base_levels == 5 and observation_extra(cfg.env) == 128
+    other = cfg.env.replace(n_uav=2, n_train=4)
+    actor2, _ = load_policy(tmp_path / "run", other)
+    sim = Simulator(other, 3, seed=7)
+    sim.reset(seed=7)
+    move = PolicyController(actor2).act(sim)
+    assert move.shape == (3, 2, 3) and bool(torch.isfinite(move).all())
+    for bad in (other.replace(base_levels=3), other.replace(base_scores=False)):
+        with pytest.raises(ValueError, match="env.base_"):
+            load_policy(tmp_path / "run", bad)

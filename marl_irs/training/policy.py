@@ -57,6 +57,13 @@ def load_policy(
             f"env.action_base = {target.action_base!r} differs from the run's "
             f"{cfg.env.action_base!r}: the policy's actions are relative to its base"
         )
+    for name in ("base_levels", "base_scores"):  # the base's move set and its scores
+        if getattr(target, name) != getattr(cfg.env, name):
+            raise ValueError(
+                f"env.{name} = {getattr(target, name)!r} differs from the run's "
+                f"{getattr(cfg.env, name)!r}: the policy's actions are relative to its base and"
+                " it reads the observation it was trained on"
+            )
     obs_dim = observation_size(target)
     sizes = (target.n_uav, target.n_train)
     if cfg.network.arch != "set" and sizes != (cfg.env.n_uav, cfg.env.n_train):
