@@ -63,8 +63,10 @@ SUBCLASS_MIN_SIZE = 256
 #: leaves 1.1-1.3e-3 below the element LP bound)
 SUBCLASS_START_DEPTHS = (1, 2)
 #: default deterministic budget of each CP-SAT stage of ``exact`` (CP-SAT deterministic
-#: seconds, ``max_deterministic_time``): machine-independent, unlike a wall-clock limit
-DEFAULT_WORK_LIMIT = 5.0
+#: seconds, ``max_deterministic_time``): machine-independent, unlike a wall-clock limit. 20
+#: certifies all 16 benchmark instances of 8 UAVs x 100 elements x 16 trains at rel_gap = 1e-3
+#: (5 stopped instances 0 and 5 at 1.02e-3 / 1.10e-3), in about the same time
+DEFAULT_WORK_LIMIT = 20.0
 
 
 def _class_stage(

@@ -105,11 +105,12 @@ def baseline_env(cfg: EnvConfig) -> EnvConfig:
     """The env config the baselines (controllers that choose their moves: static, random,
     greedy, the oracle and the reference) are flown on: ``cfg`` without a policy's action
     parametrisation and observation (``action_base = "none"``, ``residual_power = 1``,
-    ``base_scores = False``, ``base_levels = 3``, ``observation = "absolute"``). Those decide nothing for such a
-    controller, whose moves :meth:`~marl_irs.sim.Simulator.action_for` maps to actions; on
-    a residual env they would only add a greedy lookahead per slot and a round trip through
-    the residual (float rounding). So policies of every parametrisation are scored against
-    the same baselines, and share their cache entry (:mod:`marl_irs.training.baseline_cache`).
+    ``base_scores = False``, ``base_levels = 3``, ``observation = "absolute"``). Those decide
+    nothing for such a controller, whose moves :meth:`~marl_irs.sim.Simulator.action_for`
+    maps to actions; on a residual env they would only add a greedy lookahead per slot and a
+    round trip through the residual (float rounding). So policies of every parametrisation
+    are scored against the same baselines, and share their cache entry
+    (:mod:`marl_irs.training.baseline_cache`).
     """
     return cfg.replace(
         action_base="none",
