@@ -29,6 +29,18 @@ def run_config(run_dir: str | Path) -> TrainConfig:
     return train_config_from_dict(data)
 
 
+_READS = "the policy reads the observation it was trained on"
+_BASE = "the policy's actions are relative to its base"
+_BASE_OBS = f"{_BASE} and it reads the observation it was trained on"
+#: the env fields a reloaded policy must share with its run, and why
+_MUST_MATCH = (
+    ("observation", _READS),
+    ("action_base", _BASE),
+    ("base_levels", _BASE_OBS),  # the base's move set
+    ("base_scores", _BASE_OBS),  # its scores in the observation
+)
+
+
 def load_policy(
     run_dir: str | Path, env: EnvConfig | None = None
 ) -> tuple[ProbabilisticActor, TrainConfig]:
@@ -37,9 +49,10 @@ def load_policy(
 
     ``env``: the actor is built for that scenario instead of the run's (transfer). A set policy
     (``network.arch = "set"``) has the same parameters for any ``n_uav`` and ``n_train`` and
-    runs at every size; ``env.observation`` must be the run's, and an MLP policy needs the
-    run's ``n_uav`` and ``n_train`` (else a ``ValueError`` before anything is loaded). The returned
-    config is the run's.
+    runs at every size; ``env.observation``, ``action_base``, ``base_levels`` and
+    ``base_scores`` must be the run's, and an MLP policy needs the run's ``n_uav`` and
+    ``n_train`` (else a ``ValueError`` before anything is loaded). The returned config is the
+    run's.
 
     Wrap it in :class:`marl_irs.training.evaluation.PolicyController` for deterministic actions on a
     :class:`marl_irs.sim.Simulator`, or call the actor on a TensorDict holding
@@ -47,22 +60,11 @@ def load_policy(
     """
     cfg = run_config(run_dir)
     target = cfg.env if env is None else env
-    if target.observation != cfg.env.observation:
-        raise ValueError(
-            f"env.observation = {target.observation!r} differs from the run's "
-            f"{cfg.env.observation!r}: the policy reads the observation it was trained on"
-        )
-    if target.action_base != cfg.env.action_base:
-        raise ValueError(
-            f"env.action_base = {target.action_base!r} differs from the run's "
-            f"{cfg.env.action_base!r}: the policy's actions are relative to its base"
-        )
-    for name in ("base_levels", "base_scores"):  # the base's move set and its scores
+    for name, why in _MUST_MATCH:
         if getattr(target, name) != getattr(cfg.env, name):
             raise ValueError(
                 f"env.{name} = {getattr(target, name)!r} differs from the run's "
-                f"{getattr(cfg.env, name)!r}: the policy's actions are relative to its base and"
-                " it reads the observation it was trained on"
+                f"{getattr(cfg.env, name)!r}: {why}"
             )
     obs_dim = observation_size(target)
     sizes = (target.n_uav, target.n_train)
