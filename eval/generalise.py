@@ -8,7 +8,8 @@ its own reference planner and the greedy controller, at the training size and at
         heldout.layouts=2
 
 Options: eval/configs/generalise.yaml. Writes generalise.json and results_generalise.md into
-the Hydra run directory (outputs/generalise/<date>/<time>); publish=true also docs/.
+the Hydra run directory (outputs/generalise/<date>/<time>); publish=true also into the
+generated block of docs/results_generalise.md (the hand-written sections stay).
 Library code: marl_irs.evaluation.generalise.
 """
 

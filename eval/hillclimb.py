@@ -8,7 +8,8 @@ controller on the moving-train paper episode against the DP oracle and (b) Algor
     python eval/hillclimb.py --quick --out /tmp/hc   # a run of seconds (tests), not published
 
 Library: :mod:`marl_irs.evaluation.hillclimb`. Writes ``<out>/hillclimb_eval.json`` and the
-report (default ``docs/results_hillclimb.md``; ``--quick``: ``<out>/results_hillclimb.md``).
+report into the ``hillclimb`` block of its file (default ``docs/results_hillclimb.md``; ``--quick``:
+``<out>/results_hillclimb.md``), keeping the hand-written text around the block.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from marl_irs.evaluation.docs import update_block
 from marl_irs.evaluation.hillclimb import render, run_study
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,7 +61,7 @@ def main(argv: list[str] | None = None) -> None:
     doc = args.doc or (
         args.out / "results_hillclimb.md" if args.quick else ROOT / "docs" / "results_hillclimb.md"
     )
-    doc.write_text(render(result, command, commit_note()))
+    update_block(doc, "hillclimb", render(result, command, commit_note()))  # keeps the rest
     logging.getLogger("hillclimb").info("wrote %s and %s", doc, args.out / "hillclimb_eval.json")
 
 

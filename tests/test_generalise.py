@@ -285,11 +285,14 @@ def test_training_with_reference_records_per_layout_values(tmp_path: Path) -> No
 
 
 def test_generalise_script_trains_evaluates_and_reports(tmp_path: Path) -> None:
-    """``eval/generalise.py`` end to end with a tiny budget (one quick training, 2 layouts)."""
+    """``eval/generalise.py`` end to end with a tiny budget (one quick training, 2 layouts);
+    ``publish`` replaces the report's generated block and keeps the hand-written text."""
     import subprocess
     import sys
 
     out = tmp_path / "gen"
+    doc = tmp_path / "published.md"  # an absolute report path: published here, not in docs/
+    doc.write_text("<!-- BEGIN generalise -->\nold\n<!-- END generalise -->\n\n## Reading\nkept\n")
     cmd = [
         sys.executable,
         str(ROOT / "eval" / "generalise.py"),
@@ -299,6 +302,8 @@ def test_generalise_script_trains_evaluates_and_reports(tmp_path: Path) -> None:
         "heldout.assignment=fast",
         f"heldout.baseline_cache={tmp_path / 'baselines'}",
         f"hydra.run.dir={out}",
+        "publish=true",
+        f"report={doc}",
     ]
     env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
@@ -315,6 +320,9 @@ def test_generalise_script_trains_evaluates_and_reports(tmp_path: Path) -> None:
     assert seed["heldout"]["n"] == 2  # the layout is the unit
     md = (out / "results_generalise.md").read_text()
     assert "python eval/generalise.py" in md and "| 1 x 4 | 1 x 4 | 0 |" in md
+    published = doc.read_text()
+    assert "| 1 x 4 | 1 x 4 | 0 |" in published and "\nold\n" not in published
+    assert published.endswith("<!-- END generalise -->\n\n## Reading\nkept\n")
 
 
 # ---------------------------------------------------------------- the scaling study resumes

@@ -316,8 +316,13 @@ def test_feedback_metrics_read_both_metric_namings():
 
 def test_eval_script_trains_in_hillclimb_mode_end_to_end(tmp_path):
     """``eval/hillclimb.py --quick``: a tiny SAC training on the hill-climb episodes (its
-    evaluation on the moving trains) and Algorithm 1's execution, both written out."""
+    evaluation on the moving trains) and Algorithm 1's execution, both written out; the report
+    replaces its generated block and keeps the hand-written text around it."""
     env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}
+    report = tmp_path / "results_hillclimb.md"
+    report.write_text(
+        "<!-- BEGIN hillclimb -->\nan old table\n<!-- END hillclimb -->\n\n## Reading\nkept\n"
+    )
     proc = subprocess.run(
         [sys.executable, "eval/hillclimb.py", "--quick", "--out", str(tmp_path)],
         cwd=ROOT,
@@ -337,5 +342,7 @@ def test_eval_script_trains_in_hillclimb_mode_end_to_end(tmp_path):
     a1 = out["algorithm1"]
     assert a1["slots"] == 8 and 1 <= a1["mean_steps"] <= 4 and a1["sum_best_bps"] > 0
     assert a1["sum_end_bps"] <= a1["sum_peak_bps"] + 1e-12
-    doc = (tmp_path / "results_hillclimb.md").read_text()
+    doc = report.read_text()
     assert "(a) The hill-climb policy" in doc and "(b) Algorithm 1 literally" in doc
+    assert "an old table" not in doc
+    assert doc.endswith("<!-- END hillclimb -->\n\n## Reading\nkept\n")

@@ -27,7 +27,7 @@ heldout:
                         # (as the residual action base plans; ~65x cheaper at 4 x 8); scored with `assignment` either way
   reference_starts: all # several UAVs: best-response starts of the reference, all (hover, SU, greedy) | greedy (2-4x cheaper at 4 x 8)
 
-publish: false          # also write docs/<report>
+publish: false          # also write the report into docs/<report> (its generated block; the hand-written rest stays)
 report: results_generalise.md
 
 hydra:

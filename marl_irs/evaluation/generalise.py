@@ -279,10 +279,13 @@ def generalise_report(table: Sequence[dict], command: str, header: str) -> str:
 def run(opts: Mapping, out: Path, command: str) -> dict:
     """``eval/generalise.py``: train (or take) the runs of ``opts``, evaluate them at every
     size of ``opts["sizes"]`` on the held-out set, write ``generalise.json`` and
-    ``results_generalise.md`` into ``out`` (and ``docs/`` with ``publish``)."""
+    ``results_generalise.md`` into ``out``; with ``publish`` also into the ``generalise``
+    block of ``docs/<report>`` (:func:`marl_irs.evaluation.docs.update_block`: the
+    hand-written text around it stays)."""
     import json
     import time
 
+    from marl_irs.evaluation.docs import update_block
     from marl_irs.evaluation.machine import ROOT, code_commit, machine_info
     from marl_irs.evaluation.runs import policy_runs, training_info
 
@@ -316,6 +319,7 @@ def run(opts: Mapping, out: Path, command: str) -> dict:
     data = {"rows": rows, "table": table, "training": info, "command": command, "commit": rev}
     (out / "generalise.json").write_text(json.dumps(data, indent=1))
     (out / "results_generalise.md").write_text(md)
-    if opts.get("publish"):
-        (ROOT / "docs" / str(opts.get("report", "results_generalise.md"))).write_text(md)
+    if opts.get("publish"):  # the generated block only: the hand-written sections stay
+        doc = ROOT / "docs" / str(opts.get("report", "results_generalise.md"))
+        update_block(doc, "generalise", md)
     return data
