@@ -203,6 +203,29 @@ def test_quick_paper_learned_replay_equals_the_closed_loop_policy(quick_paper: P
 # ----------------------------------------------------------------------------------------
 # eval/scaling.py, one tiny point, then aggregation
 # ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("preset", "uavs", "trains", "sides", "frames", "block"),
+    [
+        ("small", "1,2,4", "4,8", "10", 20_480, "scaling"),
+        ("learn", "1,2,4", "4,8", "10", 200_000, "scaling_learn"),
+        ("elements", "1,4", "4", "6,10,20", 200_000, "scaling_elements"),
+    ],
+)
+def test_scaling_presets_sweep_the_points_the_docs_name(
+    preset: str, uavs: str, trains: str, sides: str, frames: int, block: str
+) -> None:
+    """The presets of the documented sweeps (README, docs/results.md) compose to their grids,
+    budgets and docs blocks."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "eval" / "configs"), version_base="1.3"):
+        cfg = compose("scaling", overrides=[f"preset={preset}"], return_hydra_config=True)
+    params = cfg.hydra.sweeper.params
+    assert (str(params["point.n_uav"]), str(params["point.n_train"])) == (uavs, trains)
+    assert str(params["point.side"]) == sides
+    assert cfg.train.total_frames == frames and cfg.publish_block == block
+
+
 def test_scaling_tiny_multirun_and_aggregate(tmp_path: Path) -> None:
     sweep = tmp_path / "sweep"
     tiny = (
