@@ -284,6 +284,24 @@ def test_training_with_reference_records_per_layout_values(tmp_path: Path) -> No
     assert 0 < summary["eval"]["eval/heldout/reference_fraction"] <= 1.5
 
 
+def test_report_counts_the_policys_uncertified_slots_apart_from_the_baselines() -> None:
+    """The table's uncertified column is the policy's own count, the baselines' in brackets
+    (a sum of both read as the policy's: 48 where the policy had 0)."""
+    from marl_irs.evaluation.generalise import aggregate, generalise_report
+
+    lay = {"policy": [2.0, 3.0], "reference": [4.0, 4.0], "greedy": [2.0, 2.0]}
+    row = {
+        "run": "r",
+        "seed": 0,
+        "train_size": [2, 4],
+        "eval_size": [2, 4],
+        "layouts": {"heldout": lay, "paper": {k: v[:1] for k, v in lay.items()}},
+        "uncertified": {"policy": 2, "greedy": 14, "reference": 24, "static": 10},
+    }
+    md = generalise_report(aggregate([row]), "cmd", "# h")
+    assert "| 62.5 [" in md and "| 1.250 [" in md and "| 2/2 | 2 (48) |" in md
+
+
 def test_generalise_script_trains_evaluates_and_reports(tmp_path: Path) -> None:
     """``eval/generalise.py`` end to end with a tiny budget (one quick training, 2 layouts);
     ``publish`` replaces the report's generated block and keeps the hand-written text."""

@@ -205,6 +205,12 @@ def _ci(d: Mapping, pct: bool = True) -> str:
     return f"{d['mean']:.3f} [{d['lo']:.3f}, {d['hi']:.3f}]"
 
 
+def _uncertified(counts: Mapping[str, int]) -> str:
+    """``"<policy's> (<the baselines' together>)"``: uncertified slot assignments per run."""
+    own = int(counts.get("policy", 0))
+    return f"{own} ({sum(counts.values()) - own})"
+
+
 def generalise_report(table: Sequence[dict], command: str, header: str) -> str:
     """Markdown of :func:`aggregate`'s table, with the command and the statistics' unit."""
     lines = [
@@ -214,7 +220,9 @@ def generalise_report(table: Sequence[dict], command: str, header: str) -> str:
         "",
         "Learned / reference in %: mean over held-out layouts [95 % Student-t interval, the layout"
         " is the unit, n = layouts]; paper: the paper layout alone; over greedy: learned / greedy"
-        " (x, mean over layouts); beats greedy: held-out layouts where learned >= greedy.",
+        " (x, mean over layouts); beats greedy: held-out layouts where learned >= greedy;"
+        " uncertified slots: slot assignments `exact` left uncertified in the policy's own"
+        " rollouts (in brackets: in the baselines' on the same layouts).",
         "",
         "| trained at | run at | seed | held-out: learned / reference [%] | worst layout [%]"
         " | paper layout [%] | held-out: learned / greedy | paper: learned / greedy"
@@ -229,7 +237,7 @@ def generalise_report(table: Sequence[dict], command: str, header: str) -> str:
                 f"| {ts} | {es} | {s['seed']} | {_ci(s['heldout'])} | {100 * s['heldout_min']:.1f}"
                 f" | {100 * s['paper']:.1f} | {_ci(s['over_greedy_heldout'], pct=False)}"
                 f" | {s['over_greedy_paper']:.3f} | {s['beats_greedy']}/{s['n_layouts']}"
-                f" | {sum(s['uncertified'].values())} |"
+                f" | {_uncertified(s['uncertified'])} |"
             )
         lines.append(
             f"| {ts} | {es} | all (per-layout mean over seeds) | {_ci(g['heldout_over_seeds'])}"
