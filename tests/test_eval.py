@@ -107,6 +107,9 @@ def test_docs_blocks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     update_block(res, "scaling", "table 2")
     text = res.read_text()
     assert text.count("<!-- BEGIN scaling -->") == 1 and "table 2" in text and "table 1" not in text
+    fresh = tmp_path / "new.md"  # a report written for the first time: the block alone
+    update_block(fresh, "hillclimb", "table")
+    assert fresh.read_text() == "<!-- BEGIN hillclimb -->\ntable\n<!-- END hillclimb -->\n"
 
 
 # ----------------------------------------------------------------------------------------

@@ -38,8 +38,9 @@ def update_block(path: str | Path, name: str, content: str) -> bool:
     rx = _block_re(name)
     if rx.search(text):
         new = rx.sub(lambda m: m.group(1) + body + m.group(3), text, count=1)
-    else:
-        new = text.rstrip("\n") + f"\n\n<!-- BEGIN {name} -->\n{body}<!-- END {name} -->\n"
+    else:  # appended after a blank line; a new (or empty) file starts with the block
+        head = text.rstrip("\n") + "\n\n" if text.strip() else ""
+        new = head + f"<!-- BEGIN {name} -->\n{body}<!-- END {name} -->\n"
     if new != text:
         path.write_text(new)
         return True
