@@ -213,7 +213,9 @@ def test_class_primal_probe_on_a_small_instance(tmp_path):
     assert r is not None and r["own_solutions"] >= 1
     assert r["own_status"] == r["opt_status"] == r["hinted_status"] == "OPTIMAL"
     assert r["class_opt_rel"] >= r["own_objective_rel"] - CP.OPT_GAP * (1 + r["class_opt_rel"])
-    assert r["class_opt_rel"] > 1e-2  # this instance: the warm start is far below the optimum
+    # this instance: the warm start lay > 1e-2 below the model's optimum (before the count
+    # search); the count search's counts, realised, reach it
+    assert r["class_opt_rel"] < 1e-5
     assert r["hinted_bound_rel"] >= r["class_opt_rel"] - 1e-12
     assert r["opt_realised_rel"] <= r["class_opt_rel"] + 1e-9
     assert r["exact_objective_rel"] <= r["hinted_bound_rel"] + 1e-9

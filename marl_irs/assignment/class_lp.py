@@ -163,3 +163,95 @@ def lp_counts_batch(h, cnt, kout, ok):  # pragma: no cover - compiled
             for j in range(m):
                 h64[c, j] = h[i, c, j]
         ok[i] = lp_counts(h64, c64, off, binv, xb, basis, kout[i], lam)
+
+
+@numba.njit(cache=True)
+def _residual_lp(h, cnt, off, kfix, free, work, binv, xb, basis, kout, lam):  # pragma: no cover
+    """:func:`lp_counts` on what the fixed counts ``kfix [G, M]`` leave: the classes' remaining
+    supply, the trains' levels so far as offsets, only the ``free`` pairs. The LP's value
+    (``-inf`` if the simplex did not finish or a class is over-committed); its counts in
+    ``kout``."""
+    g, m = h.shape
+    cc = np.empty(g)
+    oo = np.empty(m)
+    for c in range(g):
+        s = cnt[c]
+        for j in range(m):
+            s -= kfix[c, j]
+        if s < 0:
+            return -np.inf
+        cc[c] = s
+    wmax = 0.0
+    for j in range(m):
+        s = off[j]
+        for c in range(g):
+            s += kfix[c, j] * h[c, j]
+            work[c, j] = h[c, j] if free[c, j] else 0.0
+            wmax = max(wmax, work[c, j])
+        oo[j] = s
+    kout[:, :] = 0.0
+    if wmax > 0.0 and not lp_counts(work, cc, oo, binv, xb, basis, kout, lam):
+        return -np.inf
+    val = np.inf
+    for j in range(m):
+        s = oo[j]
+        for c in range(g):
+            if free[c, j]:
+                s += kout[c, j] * h[c, j]
+        val = min(val, s)
+    return val
+
+
+@numba.njit(cache=True)
+def lp_dive(h, cnt, off, kfix):  # pragma: no cover - compiled
+    """Integer class counts ``kfix [G, M]`` by diving on the LP of :func:`lp_counts` (weights
+    ``h [G, M] >= 0``, supplies ``cnt [G]``, offsets ``off [M] >= 0``; ``h`` is not changed):
+    solve the LP, fix its fractional count of the largest weight (the pair whose rounding
+    costs a train most) at its floor or its ceiling, whichever leaves the larger LP value, and
+    repeat until the LP's counts are integral (then rounded into ``kfix``). The counts may
+    leave a few elements of a class unused (the LP's supply rows are ``<=``); the caller
+    places them. Returns whether every LP finished (``kfix`` holds the counts fixed so far
+    otherwise)."""
+    g, m = h.shape
+    rows = m + g
+    binv = np.zeros((rows, rows))
+    xb = np.zeros(rows)
+    basis = np.zeros(rows, np.int64)
+    kout = np.zeros((g, m))
+    kbr = np.zeros((g, m))
+    lam = np.zeros(m)
+    work = np.zeros((g, m))
+    free = np.ones((g, m), np.bool_)
+    kfix[:, :] = 0
+    val = _residual_lp(h, cnt, off, kfix, free, work, binv, xb, basis, kout, lam)
+    if val == -np.inf:
+        return False
+    for _ in range(g * m + 1):  # each round fixes one pair
+        pick = -1
+        wbest = -1.0
+        for c in range(g):
+            for j in range(m):
+                f = kout[c, j] - np.floor(kout[c, j])
+                if free[c, j] and 1e-7 < f < 1.0 - 1e-7 and h[c, j] > wbest:
+                    wbest = h[c, j]
+                    pick = c * m + j
+        if pick < 0:
+            for c in range(g):
+                for j in range(m):
+                    if free[c, j]:
+                        kfix[c, j] = np.rint(kout[c, j])
+            return True
+        c, j = pick // m, pick % m
+        lo = np.floor(kout[c, j])
+        free[c, j] = False
+        kfix[c, j] = lo + 1.0
+        v_up = _residual_lp(h, cnt, off, kfix, free, work, binv, xb, basis, kbr, lam)
+        kfix[c, j] = lo
+        v_lo = _residual_lp(h, cnt, off, kfix, free, work, binv, xb, basis, kout, lam)
+        if v_up > v_lo:
+            kfix[c, j] = lo + 1.0
+            kout[:, :] = kbr
+            v_lo = v_up
+        if v_lo == -np.inf:
+            return False
+    return False

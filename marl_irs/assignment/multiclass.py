@@ -24,7 +24,8 @@ import numpy as np
 
 from marl_irs.assignment.base import BOUND_SLACK
 from marl_irs.assignment.class_kernels import realize_kernel
-from marl_irs.assignment.class_lp import lp_counts
+from marl_irs.assignment.class_lp import lp_counts, lp_dive
+from marl_irs.assignment.class_search import count_search
 from marl_irs.assignment.classes import FAST_CLASS_RTOL
 from marl_irs.assignment.counts_np import class_counts_np
 from marl_irs.assignment.cpsat import deterministic_params, new_model
@@ -39,6 +40,18 @@ MAX_CLASSES = 64
 #: integer scale of the class model: the warm-start objective maps to about this value
 #: (rounding error per train <= G / scale, relative)
 CLASS_MODEL_SCALE = float(2**30)
+#: kicks of the count search (:mod:`.class_search`) that gives CP-SAT its hint: 2 per (class,
+#: train) pair, at least 25 and at most 200 (~10 ms per start at 8 UAVs x 16 trains, where it
+#: cuts the class model's first pass ~20x; fewer on small models, where CP-SAT is fast anyway:
+#: 200 kicks made 2 x 100 x 4 1.3-1.6x slower, 25 as fast as without the search; issue 13)
+COUNT_SEARCH_KICKS = (2, 25, 200)
+
+
+def count_search_kicks(g: int, m: int) -> int:
+    """Kicks of the count search on a class model of ``g`` classes and ``m`` trains
+    (``COUNT_SEARCH_KICKS``: per pair, least, most)."""
+    per_pair, least, most = COUNT_SEARCH_KICKS
+    return min(max(per_pair * g * m, least), most)
 
 
 def class_segments(w: np.ndarray) -> np.ndarray:
@@ -231,6 +244,26 @@ def class_model(ci: np.ndarray, di: np.ndarray, sizes: np.ndarray, hint: np.ndar
     return model, k
 
 
+def class_count_search(
+    ci: np.ndarray, di: np.ndarray, sizes: np.ndarray, k0: np.ndarray, kicks: int, seed: int
+) -> tuple[np.ndarray, int]:
+    """Counts ``[G, M]`` for the class model on integer offsets ``ci`` and slopes ``di``
+    (:func:`class_model_coefficients`) with class sizes ``sizes``: the count search
+    (:func:`.class_search.count_search`, ``kicks`` kicks, seeded with ``seed``) from the
+    counts ``k0`` and from the LP dive (:func:`.class_lp.lp_dive`), the better of the two
+    (the first on a tie); with its model value ``min_m sum_g (ci + k di)``."""
+    sz = np.asarray(sizes, np.int64)
+    kd = np.zeros(di.shape)
+    lp_dive(di.astype(np.float64), sz.astype(np.float64), ci.sum(0).astype(np.float64), kd)
+    best, best_z = None, -1
+    for start in (np.asarray(k0, np.int64), np.rint(kd).astype(np.int64)):
+        kk = start.copy()
+        z = int(count_search(kk, ci, di, sz, kicks, seed))
+        if z > best_z:
+            best, best_z = kk, z
+    return best, best_z
+
+
 def class_bound_cpsat(
     w: np.ndarray,
     starts: np.ndarray,
@@ -242,6 +275,7 @@ def class_bound_cpsat(
     time_limit_s: float,
     seed: int | None,
     gap_share: float = CPSAT_GAP_SHARES[-1],
+    hint: np.ndarray | None = None,
 ) -> tuple[float, np.ndarray | None, str]:
     """The class model (module docstring) by CP-SAT, warm-started at the counts ``k0 [G, M]``
     whose tangents define it, on the weights capped at the known bound ``ub`` (which leaves
@@ -253,7 +287,8 @@ def class_bound_cpsat(
     status. CP-SAT stops at ``gap_share * rel_gap``. One worker, a fixed seed and a
     deterministic-time limit (``work_limit``, CP-SAT's ``max_deterministic_time``): the same
     result on every machine unless ``time_limit_s`` (wall clock, ``inf`` for none) stops it
-    first."""
+    first. CP-SAT's hint: the counts ``hint [G, M]`` (``k0`` if ``None``; ``exact`` passes the
+    count search's, :func:`class_count_search`, which start it near the model's optimum)."""
     from ortools.sat.python import cp_model
 
     g, m = k0.shape
@@ -261,7 +296,7 @@ def class_bound_cpsat(
     if coefficients is None:
         return math.inf, None, "SKIPPED"
     ci, di, s = coefficients
-    model, k = class_model(ci, di, np.diff(starts), k0)
+    model, k = class_model(ci, di, np.diff(starts), k0 if hint is None else hint)
     solver = cp_model.CpSolver()
     share = gap_share * rel_gap
     deterministic_params(solver.parameters, work_limit, time_limit_s, max(share, 0.0), seed)
