@@ -2,25 +2,23 @@
 primal against its bound.
 
 ``exact``'s class stage hands CP-SAT the class-count model (``assignment.multiclass``: integer
-counts ``k[g, m]``, tangents at the warm start's counts, weights capped at the bound), hinted
-with the count search's counts (``assignment.class_search``, since issue 13's count search),
-and asks for the share of ``rel_gap`` their realisation leaves. This probe records that model
+counts ``k[g, m]``, tangents at the best assignment's counts, weights capped at the bound)
+warm-started at those counts, and asks for the share of ``rel_gap`` that assignment leaves.
+Since issue 13's count search (``assignment.class_search``) the best assignment at that call is
+the search's counts realised, no longer the ``fast`` warm start. This probe records that model
 at its first CP-SAT call (it wraps ``assignment.exact.class_bound_cpsat``; the solver itself is
 unchanged) and, per instance of ``bench_assignment_common.multi_weights``, measures:
 
-* ``own``: CP-SAT as ``exact`` runs it (the count search's counts as the hint): wall time,
-  status, the number of improving solutions it went through and its last objective;
-* ``warm``: the same, hinted with the warm start's counts instead (as before the count
-  search): its wall time and status;
+* ``own``: CP-SAT as ``exact`` runs it (the call's counts as the hint): wall time, status,
+  the number of improving solutions it went through and its last objective;
 * ``opt``: the model solved to a relative gap of ``OPT_GAP`` (a larger deterministic budget,
   ``OPT_WORK``): its best counts, their value, and the objective of those counts realised element
   by element and polished (``realize_class_counts`` + ``local_search``, as the class stage does);
 * ``hinted``: CP-SAT as ``exact`` runs it, but hinted with the ``opt`` counts: how long the proof
   takes once the primal is (near-)optimal.
 
-Values are relative to the best objective at the call (``lb``: the warm start's, or the count
-search's realised where that is higher), so ``class_opt = 2e-3`` means the model's optimum is
-0.2 % above the assignment the class stage started CP-SAT from.
+Values are relative to the best objective at the call (``lb``), so ``class_opt = 2e-3`` means
+the model's optimum is 0.2 % above the assignment the class stage started CP-SAT from.
 
     OMP_NUM_THREADS=1 python eval/class_primal_probe.py                 # 8 x 100 x 16, 16 inst.
     OMP_NUM_THREADS=1 python eval/class_primal_probe.py --uavs 4 --trains 8 --instances 4
@@ -68,10 +66,9 @@ def record_first_class_model(w: np.ndarray, rel_gap: float) -> tuple[dict | None
     calls: list[dict] = []
     inner = exact_mod.class_bound_cpsat
 
-    def spy(w_, starts, k0, lb, ub, gap, work, left, seed, share, hint=None):
-        hint = k0 if hint is None else hint
-        calls.append(dict(starts=starts, k0=k0.copy(), hint=hint.copy(), lb=lb, ub=ub, share=share))
-        return inner(w_, starts, k0, lb, ub, gap, work, left, seed, share, hint=hint)
+    def spy(w_, starts, k0, lb, ub, gap, work, left, seed, share):
+        calls.append(dict(starts=starts, k0=k0.copy(), lb=lb, ub=ub, share=share))
+        return inner(w_, starts, k0, lb, ub, gap, work, left, seed, share)
 
     exact_mod.class_bound_cpsat = spy
     try:
@@ -131,8 +128,7 @@ def probe(uavs: int, nx: int, m: int, seed: int, rel_gap: float) -> dict | None:
     sizes = np.diff(starts)
     ci, di, _ = class_model_coefficients(w, starts, k0, lb, ub)
     share = call["share"] * rel_gap
-    own = class_model_cpsat(ci, di, sizes, call["hint"], share, WORK)
-    warm = class_model_cpsat(ci, di, sizes, k0, share, WORK)
+    own = class_model_cpsat(ci, di, sizes, k0, share, WORK)
     opt = class_model_cpsat(ci, di, sizes, k0, OPT_GAP, OPT_WORK)
     t = realize_class_counts(w, starts, opt["counts"])
     t = local_search(w, t, math.inf, math.inf, max_iter=400 * m)
@@ -149,8 +145,6 @@ def probe(uavs: int, nx: int, m: int, seed: int, rel_gap: float) -> dict | None:
         own_s=own["time_s"],
         own_solutions=own["solutions"],
         own_objective_rel=own["objective"] / CLASS_MODEL_SCALE - 1.0,
-        warm_status=warm["status"],
-        warm_s=warm["time_s"],
         opt_status=opt["status"],
         class_opt_rel=opt["objective"] / CLASS_MODEL_SCALE - 1.0,
         opt_realised_rel=realised / lb - 1.0,
@@ -184,18 +178,16 @@ def main(argv: list[str] | None = None) -> None:
         rows.append(r)
         print(
             f"instance {seed}: exact {r['exact_s'] * 1e3:.0f} ms {r['exact_status']} "
-            f"| own hint {r['own_status']} {r['own_s'] * 1e3:.0f} ms, {r['own_solutions']} "
-            f"solutions (warm start's {r['warm_s'] * 1e3:.0f} ms) "
-            f"| class optimum +{r['class_opt_rel']:.2e} ({r['opt_status']}), "
+            f"| own start {r['own_status']} {r['own_s'] * 1e3:.0f} ms, {r['own_solutions']} "
+            f"solutions | class optimum +{r['class_opt_rel']:.2e} ({r['opt_status']}), "
             f"realised +{r['opt_realised_rel']:.2e} (exact's +{r['exact_objective_rel']:.2e}) "
             f"| hinted {r['hinted_status']} {r['hinted_s'] * 1e3:.0f} ms",
             flush=True,
         )
     if rows:
         print(
-            f"median CP-SAT time: own hint {statistics.median(r['own_s'] for r in rows) * 1e3:.0f}"
-            f" ms, warm start's {statistics.median(r['warm_s'] for r in rows) * 1e3:.0f} ms, "
-            f"hinted with the optimal counts "
+            f"median CP-SAT time: own start {statistics.median(r['own_s'] for r in rows) * 1e3:.0f}"
+            f" ms, hinted with the optimal counts "
             f"{statistics.median(r['hinted_s'] for r in rows) * 1e3:.0f} ms ({len(rows)} inst.)"
         )
     if args.out is not None and rows:

@@ -77,7 +77,9 @@ def test_subclass_starts_certify_large_spread_irss(seed, monkeypatch):
     """Instances 2 and 11 of the benchmark's 4 x 1,024 x 8 row (4 UAVs of 32 x 32 elements,
     8 trains): the realisation of the class counts stops 1.1-1.3e-3 below the element LP
     bound; the starts from sub-class counts (``exact.SUBCLASS_START_DEPTHS``) certify 1e-3.
-    Without them the same call is not certified (what the benchmark measured before)."""
+    Without them (and without the count search, which since issue 13's count search certifies
+    instance 11 on its own, at 9.98e-4) the same call is not certified (what the benchmark
+    measured before)."""
     import warnings
 
     from marl_irs import assignment as A
@@ -88,6 +90,14 @@ def test_subclass_starts_certify_large_spread_irss(seed, monkeypatch):
     assert float(a.gap) <= REL_GAP and a.status == "gap", (a.gap, a.status)
     assert float(A.objective_of(w, a.train_of)) == pytest.approx(float(a.objective), rel=1e-12)
     monkeypatch.setattr(E, "SUBCLASS_START_DEPTHS", ())
+    if seed == 11:
+        c = A.solve(w, "exact", rel_gap=REL_GAP)
+        assert float(c.gap) <= REL_GAP and c.info["class_status"] == "search"
+
+        def no_search(ci, di, sizes, k0, kicks, seed):  # the start's counts, unchanged
+            return k0, int((ci + di * k0).sum(0).min())
+
+        monkeypatch.setattr(E, "class_count_search", no_search)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", A.AssignmentNotProvenWarning)
         b = A.solve(w, "exact", rel_gap=REL_GAP)

@@ -70,9 +70,9 @@ SUBCLASS_START_DEPTHS = (1, 2)
 #: certifies all 16 benchmark instances of 8 UAVs x 100 elements x 16 trains at rel_gap = 1e-3
 #: (5 stopped instances 0 and 5 at 1.02e-3 / 1.10e-3), in about the same time
 DEFAULT_WORK_LIMIT = 20.0
-#: CP-SAT's gap on the class model is what the realised count search leaves of ``rel_gap``
-#: (:func:`_gap_share_left`) where that is at least this share; otherwise (the realisation
-#: lost nearly all of it) ``CPSAT_GAP_SHARES``, and CP-SAT must find better counts
+#: CP-SAT's gap on the class model in the first pass is what the best assignment's objective
+#: leaves of ``rel_gap`` below the model's value at its counts (:func:`_gap_share_left`) where
+#: that is at least this share; otherwise (and in the second pass) ``CPSAT_GAP_SHARES``
 MIN_GAP_SHARE_LEFT = 0.1
 
 
@@ -140,27 +140,29 @@ def _class_stage(
         if lb >= ub * (1.0 - tol):
             info["class_status"] = "LP"
             break
-        # the count search (:mod:`.class_search`) on the model CP-SAT gets: its counts,
-        # realised and polished, are CP-SAT's hint, and the loss of that realisation against
-        # their model value sets how far CP-SAT must close its gap
+        # the count search (:mod:`.class_search`) on the class model at the best counts: its
+        # counts, realised and polished, are the new best assignment, whose counts the model
+        # CP-SAT gets has its tangents at (tight there); how much of rel_gap their objective
+        # leaves below that model's value there is how far CP-SAT must close its gap
         share = CPSAT_GAP_SHARES[rnd]
-        hint = None
         coefficients = class_model_coefficients(w, starts, k0, lb, ub)
         if coefficients is not None:
-            ci, di, s = coefficients
+            ci, di, _ = coefficients
             kicks = count_search_kicks(g, m)
-            hint, zh = class_count_search(ci, di, sizes, k0, kicks, search_seed)
-            if zh > int((ci + di * k0).sum(0).min()):  # better counts than the start's
-                polish(realize_class_counts(w, starts, hint), ub * (1.0 - tol))
+            k_search, z_search = class_count_search(ci, di, sizes, k0, kicks, search_seed)
+            if z_search > int((ci + di * k0).sum(0).min()):  # better counts than the start's
+                polish(realize_class_counts(w, starts, k_search), ub * (1.0 - tol))
             if lb >= ub * (1.0 - tol):
                 info["class_status"] = "search"
                 break
-            left = _gap_share_left(lb, s, zh, tol, rel_gap)
+            k0 = class_counts_of(starts, t, m)
+            coefficients = class_model_coefficients(w, starts, k0, lb, ub)  # CP-SAT's model
+        if coefficients is not None and rnd == 0:
+            ci, di, s = coefficients
+            left = _gap_share_left(lb, s, int((ci + di * k0).sum(0).min()), tol, rel_gap)
             share = left if left >= MIN_GAP_SHARE_LEFT else share
         left_s = deadline - time.perf_counter()
-        bc, kc, st = class_bound_cpsat(
-            w, starts, k0, lb, ub, rel_gap, work, left_s, seed, share, hint=hint
-        )
+        bc, kc, st = class_bound_cpsat(w, starts, k0, lb, ub, rel_gap, work, left_s, seed, share)
         info["class_status"] = st
         info["class_bound"] = min(bc, info.get("class_bound", math.inf))
         ub = min(ub, bc)
@@ -172,11 +174,11 @@ def _class_stage(
 
 
 def _gap_share_left(lb: float, s: float, z_hint: float, tol: float, rel_gap: float) -> float:
-    """The share of ``rel_gap`` CP-SAT may leave open on the class model (scale ``s``) once its
-    hint, of model value ``z_hint``, has been realised at ``lb``: its bound need only certify
-    ``lb`` (``<= lb / (1 - tol)``), which is ``lb s / ((1 - tol) z_hint) - 1`` above the
-    hint, less 2 % for the integer rounding (0 where that is not positive, or ``rel_gap`` is
-    0)."""
+    """The share of ``rel_gap`` CP-SAT may leave open on the class model (scale ``s``) whose
+    hint, of model value ``z_hint``, is the counts of an assignment of objective ``lb``: its
+    bound need only certify ``lb`` (``<= lb / (1 - tol)``), which is ``lb s / ((1 - tol)
+    z_hint) - 1`` above the hint, less 2 % for the integer rounding (0 where that is not
+    positive, or ``rel_gap`` is 0)."""
     if not (rel_gap > 0 and z_hint > 0):
         return 0.0
     left = lb * s / ((1.0 - tol) * z_hint) - 1.0

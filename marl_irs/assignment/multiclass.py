@@ -275,7 +275,6 @@ def class_bound_cpsat(
     time_limit_s: float,
     seed: int | None,
     gap_share: float = CPSAT_GAP_SHARES[-1],
-    hint: np.ndarray | None = None,
 ) -> tuple[float, np.ndarray | None, str]:
     """The class model (module docstring) by CP-SAT, warm-started at the counts ``k0 [G, M]``
     whose tangents define it, on the weights capped at the known bound ``ub`` (which leaves
@@ -287,8 +286,8 @@ def class_bound_cpsat(
     status. CP-SAT stops at ``gap_share * rel_gap``. One worker, a fixed seed and a
     deterministic-time limit (``work_limit``, CP-SAT's ``max_deterministic_time``): the same
     result on every machine unless ``time_limit_s`` (wall clock, ``inf`` for none) stops it
-    first. CP-SAT's hint: the counts ``hint [G, M]`` (``k0`` if ``None``; ``exact`` passes the
-    count search's, :func:`class_count_search`, which start it near the model's optimum)."""
+    first. ``exact`` calls it at the counts of its best assignment after the count search
+    (:func:`class_count_search`), which start CP-SAT near the model's optimum."""
     from ortools.sat.python import cp_model
 
     g, m = k0.shape
@@ -296,7 +295,7 @@ def class_bound_cpsat(
     if coefficients is None:
         return math.inf, None, "SKIPPED"
     ci, di, s = coefficients
-    model, k = class_model(ci, di, np.diff(starts), k0 if hint is None else hint)
+    model, k = class_model(ci, di, np.diff(starts), k0)
     solver = cp_model.CpSolver()
     share = gap_share * rel_gap
     deterministic_params(solver.parameters, work_limit, time_limit_s, max(share, 0.0), seed)
