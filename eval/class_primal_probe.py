@@ -66,9 +66,9 @@ def record_first_class_model(w: np.ndarray, rel_gap: float) -> tuple[dict | None
     calls: list[dict] = []
     inner = exact_mod.class_bound_cpsat
 
-    def spy(w_, starts, k0, lb, ub, gap, work, left, seed, share):
+    def spy(w_, starts, k0, lb, ub, gap, work, left, seed, share, coefficients=None):
         calls.append(dict(starts=starts, k0=k0.copy(), lb=lb, ub=ub, share=share))
-        return inner(w_, starts, k0, lb, ub, gap, work, left, seed, share)
+        return inner(w_, starts, k0, lb, ub, gap, work, left, seed, share, coefficients)
 
     exact_mod.class_bound_cpsat = spy
     try:

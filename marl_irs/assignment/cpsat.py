@@ -34,6 +34,11 @@ def new_model():
     return _model_class()()
 
 
+def fixed_seed(seed: int | None) -> int:
+    """The seed every deterministic search of ``exact`` uses: ``seed`` (or 0) in ``[0, 2**31)``."""
+    return 0 if seed is None else int(seed) % (2**31)
+
+
 def deterministic_params(
     prm, work_limit: float, time_left_s: float, relative_gap: float, seed: int | None
 ) -> None:
@@ -45,7 +50,7 @@ def deterministic_params(
     if math.isfinite(time_left_s):
         prm.max_time_in_seconds = max(time_left_s, 1e-3)
     prm.relative_gap_limit = relative_gap
-    prm.random_seed = 0 if seed is None else int(seed) % (2**31)
+    prm.random_seed = fixed_seed(seed)
 
 
 def solve_cpsat(

@@ -29,7 +29,7 @@ from marl_irs.assignment.bounds import (
     split_bound,
 )
 from marl_irs.assignment.counts_np import class_counts_np
-from marl_irs.assignment.cpsat import solve_cpsat
+from marl_irs.assignment.cpsat import fixed_seed, solve_cpsat
 from marl_irs.assignment.heuristics import greedy_pick, local_search, realize_counts
 from marl_irs.assignment.multiclass import (
     CPSAT_GAP_SHARES,
@@ -39,6 +39,7 @@ from marl_irs.assignment.multiclass import (
     class_counts_of,
     class_lp_bound,
     class_model_coefficients,
+    class_model_value,
     class_segments,
     count_search_kicks,
     element_dual_bound,
@@ -100,7 +101,6 @@ def _class_stage(
     n, m = w.shape
     starts = class_segments(w)
     g = starts.size - 1
-    search_seed = 0 if seed is None else int(seed) % (2**31)
     if g < 2 or g > MAX_CLASSES or lb <= 0:
         return t, lb, ub
     info["classes"] = g
@@ -149,20 +149,25 @@ def _class_stage(
         if coefficients is not None:
             ci, di, _ = coefficients
             kicks = count_search_kicks(g, m)
-            k_search, z_search = class_count_search(ci, di, sizes, k0, kicks, search_seed)
-            if z_search > int((ci + di * k0).sum(0).min()):  # better counts than the start's
+            k_search, z_search = class_count_search(ci, di, sizes, k0, kicks, fixed_seed(seed))
+            lb_start = lb
+            if z_search > class_model_value(ci, di, k0):  # better counts than the start's
                 polish(realize_class_counts(w, starts, k_search), ub * (1.0 - tol))
             if lb >= ub * (1.0 - tol):
                 info["class_status"] = "search"
                 break
-            k0 = class_counts_of(starts, t, m)
-            coefficients = class_model_coefficients(w, starts, k0, lb, ub)  # CP-SAT's model
+            k_best = class_counts_of(starts, t, m)
+            if lb != lb_start or (k_best != k0).any():  # CP-SAT's model: at the best counts
+                k0 = k_best
+                coefficients = class_model_coefficients(w, starts, k0, lb, ub)
         if coefficients is not None and rnd == 0:
             ci, di, s = coefficients
-            left = _gap_share_left(lb, s, int((ci + di * k0).sum(0).min()), tol, rel_gap)
+            left = _gap_share_left(lb, s, class_model_value(ci, di, k0), tol, rel_gap)
             share = left if left >= MIN_GAP_SHARE_LEFT else share
         left_s = deadline - time.perf_counter()
-        bc, kc, st = class_bound_cpsat(w, starts, k0, lb, ub, rel_gap, work, left_s, seed, share)
+        bc, kc, st = class_bound_cpsat(
+            w, starts, k0, lb, ub, rel_gap, work, left_s, seed, share, coefficients
+        )
         info["class_status"] = st
         info["class_bound"] = min(bc, info.get("class_bound", math.inf))
         ub = min(ub, bc)

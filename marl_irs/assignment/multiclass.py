@@ -218,6 +218,11 @@ def class_model_coefficients(
     return ci, di, s
 
 
+def class_model_value(ci: np.ndarray, di: np.ndarray, k: np.ndarray) -> int:
+    """The class model's objective ``min_m sum_g (ci + k di)`` at the counts ``k [G, M]``."""
+    return int((ci + di * k).sum(0).min())
+
+
 def class_model(ci: np.ndarray, di: np.ndarray, sizes: np.ndarray, hint: np.ndarray) -> tuple:
     """The class model (module docstring) as a CP-SAT model on integer offsets ``ci`` and slopes
     ``di [G, M]`` (the tangents scaled and rounded up, so that its bound stays valid) for
@@ -275,6 +280,7 @@ def class_bound_cpsat(
     time_limit_s: float,
     seed: int | None,
     gap_share: float = CPSAT_GAP_SHARES[-1],
+    coefficients: tuple[np.ndarray, np.ndarray, float] | None = None,
 ) -> tuple[float, np.ndarray | None, str]:
     """The class model (module docstring) by CP-SAT, warm-started at the counts ``k0 [G, M]``
     whose tangents define it, on the weights capped at the known bound ``ub`` (which leaves
@@ -287,11 +293,14 @@ def class_bound_cpsat(
     deterministic-time limit (``work_limit``, CP-SAT's ``max_deterministic_time``): the same
     result on every machine unless ``time_limit_s`` (wall clock, ``inf`` for none) stops it
     first. ``exact`` calls it at the counts of its best assignment after the count search
-    (:func:`class_count_search`), which start CP-SAT near the model's optimum."""
+    (:func:`class_count_search`), which start CP-SAT near the model's optimum, and passes the
+    model's ``coefficients`` (:func:`class_model_coefficients` of these arguments) it already
+    has; ``None``: computed here."""
     from ortools.sat.python import cp_model
 
     g, m = k0.shape
-    coefficients = class_model_coefficients(w, starts, k0, lb, ub)
+    if coefficients is None:
+        coefficients = class_model_coefficients(w, starts, k0, lb, ub)
     if coefficients is None:
         return math.inf, None, "SKIPPED"
     ci, di, s = coefficients
