@@ -113,6 +113,9 @@ def cpsat_plain(w: np.ndarray, time_limit_s: float) -> tuple[np.ndarray | None, 
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = time_limit_s
     solver.parameters.num_workers = 2
+    # without the inclusion presolve, whose optimality proofs can be wrong in OR-Tools 9.15
+    # (google/or-tools#5293; marl_irs.assignment.cpsat.deterministic_params)
+    solver.parameters.presolve_inclusion_work_limit = 0
     st = solver.solve(model)
     wall = time.perf_counter() - t0
     name = solver.status_name(st)

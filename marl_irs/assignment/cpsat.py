@@ -9,10 +9,15 @@ import time
 
 import numpy as np
 
-from marl_irs.assignment.base import BOUND_SLACK
+from marl_irs.assignment.base import BOUND_SLACK, OPT_RTOL
 
 #: CP-SAT integer scale: objective values around 2**40 (rounding error <= N / 2**40 relative).
 _CPSAT_SCALE = float(2**40)
+#: presolve passes of CP-SAT on the model with class counts (:func:`solve_cpsat`): one pass
+#: (CP-SAT's default is 3) cut the median at 2 UAVs x 100 x 4, ``rel_gap = 0``, from ~310 to
+#: ~150 ms (most of it was presolve: probing and the element constraints' value encodings)
+#: and proved the same instances (issue 13, docs/results_assignment.md)
+CLASS_COUNTS_PRESOLVE_ITERATIONS = 1
 
 
 @functools.cache
@@ -44,13 +49,28 @@ def deterministic_params(
 ) -> None:
     """Set CP-SAT parameters ``prm`` for a machine-independent result: one worker, a fixed seed
     (``seed`` or 0) and ``work_limit`` deterministic seconds (``max_deterministic_time``); a
-    wall-clock limit only where ``time_left_s`` is finite; stop at ``relative_gap``."""
+    wall-clock limit only where ``time_left_s`` is finite; stop at ``relative_gap``; without
+    the inclusion presolve, whose proofs can be wrong in OR-Tools 9.15."""
     prm.num_workers = 1
     prm.max_deterministic_time = float(work_limit)
     if math.isfinite(time_left_s):
         prm.max_time_in_seconds = max(time_left_s, 1e-3)
     prm.relative_gap_limit = relative_gap
     prm.random_seed = fixed_seed(seed)
+    # OR-Tools 9.15's inclusion presolve (ProcessAtMostOneAndLinear) can certify a wrong
+    # optimum (google/or-tools#5293): on a 6 x 3 max-min model at the 2^40 scale it proved
+    # 0.515 where 0.959 is feasible (tests/test_cpsat_classes.py); off, the proofs are right
+    prm.presolve_inclusion_work_limit = 0
+
+
+def proof_gap(rounding: float) -> float:
+    """CP-SAT's relative gap limit that still proves ``optimal`` (``objective >= bound (1 -
+    OPT_RTOL)``) where the integer objective ``Z_int`` of an assignment exceeds ``s Z`` by at
+    most ``rounding`` of the bound ``B`` (``n`` elements, one rounding each, and ``B >= s lb``:
+    ``rounding = n / (s lb)``, ~``n / 2^40``): a gap ``g`` leaves ``Z >= B (1 - g - rounding) /
+    s``; ``g`` is 0.9 of what that allows, less ``BOUND_SLACK``, and 0 where nothing is left
+    (from ~1,000 elements on: prove it exactly)."""
+    return max(0.9 * (OPT_RTOL - rounding) - BOUND_SLACK, 0.0)
 
 
 def solve_cpsat(
@@ -62,6 +82,7 @@ def solve_cpsat(
     deadline: float,
     seed: int | None,
     work_limit: float,
+    starts: np.ndarray | None = None,
 ) -> tuple[np.ndarray | None, float, str]:
     """Maximise the min over trains on ceil-scaled weights; return (assignment, float bound,
     status).
@@ -70,7 +91,18 @@ def solve_cpsat(
     ``Z <= Z* <= ub``) and scaled by ``s = 2^40 / lb``; ``W = floor(s w) + 1 >= s w``, so for
     every assignment ``Z_int >= s Z`` and CP-SAT's proven bound ``B`` gives ``Z* <= B / s``.
 
-    Run by :func:`deterministic_params` (``deadline`` may be ``inf``).
+    With classes of alike elements (``starts [G + 1]``, :func:`.multiclass.class_segments`,
+    ``G >= 2``) the model also has the class counts: per class ``g`` of at least two elements
+    and train ``m`` the count ``k_gm`` and the weight ``S_gm`` the class gives the train, with
+    ``S_gm <= P_gm(k_gm)`` (``P_gm``: the sum of the class's ``k`` largest integer weights for
+    ``m``, an element constraint; :func:`_add_class_counts`), redundant for the integer
+    problem but what lets CP-SAT prove it: its search then decides the counts with the class
+    model's bound, and only the near-ties within the counts element by element (issue 13:
+    2 UAVs x 100 x 4 at ``rel_gap = 0``).
+
+    Run by :func:`deterministic_params` (``deadline`` may be ``inf``); with the class counts
+    and ``rel_gap = 0`` it stops at :func:`proof_gap` (``optimal`` needs no more) after
+    ``CLASS_COUNTS_PRESOLVE_ITERATIONS`` presolve passes.
     """
     from ortools.sat.python import cp_model  # first import ~1 s, counted against the deadline
 
@@ -78,7 +110,14 @@ def solve_cpsat(
     if deadline - time.perf_counter() < 2e-3:
         return None, math.inf, "SKIPPED"
     wc = np.minimum(w, ub)
-    rows, inv, cnt = np.unique(wc, axis=0, return_inverse=True, return_counts=True)
+    g = 0 if starts is None else starts.size - 1
+    if g >= 2:  # identical rows merged within each class only
+        cls = np.repeat(np.arange(g), np.diff(starts)).astype(np.float64)
+        key = np.column_stack([cls, wc])
+        rows, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        row_cls, rows = rows[:, 0].astype(np.int64), rows[:, 1:]
+    else:
+        rows, inv, cnt = np.unique(wc, axis=0, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
     s = _CPSAT_SCALE / max(lb, ub * 1e-6, 1e-300)
     wi = (np.floor(rows * s) + 1).astype(np.int64)
@@ -102,18 +141,22 @@ def solve_cpsat(
     hint_served = (wi * hint_y).sum(0)
     zlo = int(hint_served.min())
     z = model.new_int_var(zlo, max(zlo, zmax), "Z")
-    for j in range(m):
-        model.add(
-            cp_model.LinearExpr.weighted_sum(
-                [y[ci][j] for ci in range(c)], [int(v) for v in wi[:, j]]
+    if g >= 2:
+        _add_class_counts(model, y, wi, cnt, row_cls, hint_y, z)
+    else:
+        for j in range(m):
+            model.add(
+                cp_model.LinearExpr.weighted_sum(
+                    [y[ci][j] for ci in range(c)], [int(v) for v in wi[:, j]]
+                )
+                >= z
             )
-            >= z
-        )
     model.maximize(z)
     solver = cp_model.CpSolver()
-    deterministic_params(
-        solver.parameters, work_limit, deadline - time.perf_counter(), max(rel_gap, 0.0), seed
-    )
+    gap = rel_gap if rel_gap > 0 or g < 2 else proof_gap(n / (s * max(lb, 1e-300)))
+    deterministic_params(solver.parameters, work_limit, deadline - time.perf_counter(), gap, seed)
+    if g >= 2:
+        solver.parameters.max_presolve_iterations = CLASS_COUNTS_PRESOLVE_ITERATIONS
     st = solver.solve(model)
     name = solver.status_name(st)
     if st not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
@@ -125,3 +168,46 @@ def solve_cpsat(
         t[members] = np.repeat(np.arange(m), yv[ci])
     bound = float(solver.best_objective_bound) / s * (1.0 + BOUND_SLACK)
     return t, bound, name
+
+
+def _add_class_counts(
+    model,
+    y: list,
+    wi: np.ndarray,
+    cnt: np.ndarray,
+    row_cls: np.ndarray,
+    hint_y: np.ndarray,
+    z,
+) -> None:
+    """Train ``m``'s constraint ``sum_g S_gm >= Z`` of :func:`solve_cpsat` with the class
+    counts: ``S_gm = sum_{rows r of g} W[r, m] y[r][m]``, and for a class of at least two
+    elements ``k_gm = sum_r y[r][m]`` and ``S_gm <= P_gm(k_gm)`` (the sum of the ``k_gm``
+    largest of the class's integer weights ``W`` for ``m``, which every ``k_gm`` of its elements
+    respect: valid for every assignment). ``y``: the model's count variables per merged row
+    ``r`` (``cnt[r]`` elements, class ``row_cls[r]``), hinted with ``hint_y``."""
+    from ortools.sat.python import cp_model
+
+    m = wi.shape[1]
+    g = int(row_cls.max()) + 1
+    for j in range(m):
+        parts = []
+        for gi in range(g):
+            members = np.flatnonzero(row_cls == gi)
+            yv = [y[r][j] for r in members]
+            coef = [int(wi[r, j]) for r in members]
+            size = int(cnt[members].sum())
+            if size < 2:
+                parts.append(cp_model.LinearExpr.weighted_sum(yv, coef))
+                continue
+            top = np.repeat(wi[members, j], cnt[members])
+            prefix = np.concatenate([[0], np.cumsum(np.sort(top)[::-1])]).astype(np.int64)
+            k = model.new_int_var(0, size, "")
+            model.add(k == sum(yv))
+            model.add_hint(k, int(hint_y[members, j].sum()))
+            s_gm = model.new_int_var(0, int(prefix[-1]), "")
+            model.add(s_gm == cp_model.LinearExpr.weighted_sum(yv, coef))
+            p = model.new_int_var(0, int(prefix[-1]), "")
+            model.add_element(k, [int(v) for v in prefix], p)
+            model.add(s_gm <= p)
+            parts.append(s_gm)
+        model.add(sum(parts) >= z)

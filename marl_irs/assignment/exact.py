@@ -258,7 +258,10 @@ def _solve_exact_one(
     if lb < ub * (1.0 - tol) and time.perf_counter() < deadline:
         n_rows = np.unique(np.minimum(w, ub), axis=0).shape[0]
         if n_rows * m <= CPSAT_MAX_PAIRS and ub > 0:
-            tc, bc, st = solve_cpsat(w, t, lb, ub, rel_gap, deadline, seed, work)
+            segments = class_segments(w)  # the class counts in CP-SAT's model
+            if not 2 <= segments.size - 1 <= MAX_CLASSES:
+                segments = None
+            tc, bc, st = solve_cpsat(w, t, lb, ub, rel_gap, deadline, seed, work, segments)
             info["cpsat_status"] = st
             stage = "cpsat"
             if tc is not None:

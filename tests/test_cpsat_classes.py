@@ -1,0 +1,91 @@
+"""The per-element CP-SAT stage of ``exact`` with the class counts (issue 13: several UAVs at
+``rel_gap = 0``): every class of alike elements gets its count per train and the bound
+``S_gm <= P_gm(k_gm)`` (the sum of its ``k`` largest integer weights). Brute force on tiny
+instances, a valid bound from bad hints, and the 2 UAVs x 100 x 4 instance the plain model
+leaves open at the same work limit."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from marl_irs import assignment as A
+from marl_irs.assignment.base import OPT_RTOL, served_by_train
+from marl_irs.assignment.cpsat import solve_cpsat
+from marl_irs.assignment.multiclass import class_segments
+
+EVAL = Path(__file__).resolve().parents[1] / "eval"
+sys.path.insert(0, str(EVAL))
+
+from bench_assignment_common import multi_weights  # noqa: E402
+
+
+def _brute_force(w: np.ndarray) -> float:
+    """max over all M^N assignments of min_m served weight (eq. 9)."""
+    n, m = w.shape
+    t = np.array(list(itertools.product(range(m), repeat=n)))  # [M^N, N]
+    picked = w[np.arange(n), t]
+    served = np.stack([(picked * (t == j)).sum(1) for j in range(m)], 1)
+    return float(served.min(1).max())
+
+
+def _classes(rng: np.random.Generator, sizes: tuple[int, ...], m: int, spread: float):
+    """Classes of alike rows: a class level per train times ``1 + spread * u``, ``u`` uniform
+    in [-1, 1) per element and train (``spread`` 0.5: adversarial, widely spread in a class)."""
+    rows = []
+    for size in sizes:
+        level = 10.0 ** rng.uniform(-1.0, 1.0, m)
+        rows.append(level * (1.0 + spread * rng.uniform(-1.0, 1.0, (size, m))))
+    return np.concatenate(rows)
+
+
+@pytest.mark.parametrize("spread", [1e-3, 0.3])
+@pytest.mark.parametrize("sizes,m", [((3, 3), 3), ((2, 3, 2), 3), ((4, 4), 2)])
+def test_class_counts_model_equals_brute_force(sizes, m, spread):
+    """With the class counts the model's optimum is the brute-force optimum (to the integer
+    rounding, <= N / 2^40 relative), its bound is valid and tight, from a bad hint (every
+    element on train 0) and a lower bound far below the optimum. (Sizes (3, 3), spread 1e-3,
+    4th draw: OR-Tools 9.15's inclusion presolve proved 0.515 there, against 0.959; the
+    plain model too, checked below.)"""
+    rng = np.random.default_rng(17 * len(sizes) + m)
+    for _ in range(4):
+        w = _classes(rng, sizes, m, spread)
+        segments = np.concatenate([[0], np.cumsum(sizes)])  # valid for any partition
+        if spread < 0.05:  # alike rows: ``exact`` finds the same classes
+            assert np.array_equal(class_segments(w), segments)
+        z_star = _brute_force(w)
+        hint = np.zeros(w.shape[0], dtype=np.int64)
+        lb = max(float(served_by_train(w, hint).min()), 1e-3 * z_star)
+        ub = float(w.max(1).sum())  # every element's best weight: a valid bound
+        for seg in (segments, None):  # with the class counts, and the plain model
+            t, bound, status = solve_cpsat(w, hint, lb, ub, 0.0, math.inf, 0, 20.0, seg)
+            assert status == "OPTIMAL"
+            z = float(served_by_train(w, t).min())
+            assert z == pytest.approx(z_star, rel=1e-9)
+            assert z_star <= bound <= z_star * (1.0 + 1e-9)
+
+
+def test_class_counts_prove_two_uavs_the_plain_model_leaves_open():
+    """2 UAVs x 100 elements x 4 trains (paper-like weights, instance 0 of the benchmark row):
+    at a work limit of 2 deterministic seconds the plain per-element model stops short of a
+    proof (``FEASIBLE``), the model with the class counts proves it (``OPTIMAL``, within half of
+    ``OPT_RTOL``), and ``solve`` reports it ``optimal``."""
+    w = multi_weights(2, 10, 4, 0)
+    segments = class_segments(w)
+    assert segments.size - 1 == 2
+    a = A.solve(w, "exact", rel_gap=1e-3)  # a certified start and bound
+    t0, lb, ub = np.asarray(a.train_of), float(a.objective), float(a.bound)
+    plain = solve_cpsat(w, t0, lb, ub, 0.0, math.inf, 0, 2.0)
+    counts = solve_cpsat(w, t0, lb, ub, 0.0, math.inf, 0, 2.0, segments)
+    assert plain[2] == "FEASIBLE" and counts[2] == "OPTIMAL"
+    z = float(served_by_train(w, counts[0]).min())
+    assert z >= counts[1] * (1.0 - OPT_RTOL)
+    assert z >= float(served_by_train(w, plain[0]).min())  # no worse than the plain model's
+    exact = A.solve(w, "exact", rel_gap=0.0)
+    assert exact.status == "optimal" and exact.optimal
+    assert exact.objective == pytest.approx(z, rel=1e-9)
