@@ -89,3 +89,16 @@ def test_class_counts_prove_two_uavs_the_plain_model_leaves_open():
     exact = A.solve(w, "exact", rel_gap=0.0)
     assert exact.status == "optimal" and exact.optimal
     assert exact.objective == pytest.approx(z, rel=1e-9)
+
+
+def test_proof_gap_by_hand():
+    """CP-SAT's gap at ``rel_gap = 0``: 0.9 of ``OPT_RTOL`` less the rounding, less
+    ``BOUND_SLACK``; nothing where the rounding alone uses ``OPT_RTOL`` up."""
+    from marl_irs.assignment.cpsat import proof_gap
+
+    assert proof_gap(0.0) == pytest.approx(0.9e-9 - 1e-11, rel=1e-12)
+    assert proof_gap(200 / 2**40) == pytest.approx(0.9 * (1e-9 - 200 / 2**40) - 1e-11, rel=1e-12)
+    assert proof_gap(1.5e-9) == 0.0
+    # what it leaves: gap + rounding + slack stays below OPT_RTOL
+    for r in (0.0, 1e-10, 5e-10, 9e-10):
+        assert proof_gap(r) + r + 1e-11 < OPT_RTOL

@@ -13,11 +13,13 @@ from marl_irs.assignment.base import BOUND_SLACK, OPT_RTOL
 
 #: CP-SAT integer scale: objective values around 2**40 (rounding error <= N / 2**40 relative).
 _CPSAT_SCALE = float(2**40)
-#: presolve passes of CP-SAT on the model with class counts (:func:`solve_cpsat`): one pass
-#: (CP-SAT's default is 3) cut the median at 2 UAVs x 100 x 4, ``rel_gap = 0``, from ~310 to
-#: ~150 ms (most of it was presolve: probing and the element constraints' value encodings)
-#: and proved the same instances (issue 13, docs/results_assignment.md)
+#: CP-SAT's presolve on the model with class counts (:func:`solve_cpsat`): one pass (its
+#: default is 3) and no probing (its default level is 2). Most of the time was presolve
+#: (probing, the element constraints' value encodings): on 32 instances of 2 UAVs x 100 x 4
+#: at ``rel_gap = 0`` the median went from ~310-370 ms to ~75-100 ms, the same 30 proven
+#: (issue 13, docs/results_assignment.md)
 CLASS_COUNTS_PRESOLVE_ITERATIONS = 1
+CLASS_COUNTS_PROBING_LEVEL = 0
 
 
 @functools.cache
@@ -101,8 +103,8 @@ def solve_cpsat(
     2 UAVs x 100 x 4 at ``rel_gap = 0``).
 
     Run by :func:`deterministic_params` (``deadline`` may be ``inf``); with the class counts
-    and ``rel_gap = 0`` it stops at :func:`proof_gap` (``optimal`` needs no more) after
-    ``CLASS_COUNTS_PRESOLVE_ITERATIONS`` presolve passes.
+    and ``rel_gap = 0`` it stops at :func:`proof_gap` (``optimal`` needs no more), after a
+    shorter presolve (``CLASS_COUNTS_PRESOLVE_ITERATIONS``, ``CLASS_COUNTS_PROBING_LEVEL``).
     """
     from ortools.sat.python import cp_model  # first import ~1 s, counted against the deadline
 
@@ -157,6 +159,7 @@ def solve_cpsat(
     deterministic_params(solver.parameters, work_limit, deadline - time.perf_counter(), gap, seed)
     if g >= 2:
         solver.parameters.max_presolve_iterations = CLASS_COUNTS_PRESOLVE_ITERATIONS
+        solver.parameters.cp_model_probing_level = CLASS_COUNTS_PROBING_LEVEL
     st = solver.solve(model)
     name = solver.status_name(st)
     if st not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
