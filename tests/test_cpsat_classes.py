@@ -102,3 +102,81 @@ def test_proof_gap_by_hand():
     # what it leaves: gap + rounding + slack stays below OPT_RTOL
     for r in (0.0, 1e-10, 5e-10, 9e-10):
         assert proof_gap(r) + r + 1e-11 < OPT_RTOL
+
+
+def _count_relaxation_brute_force(w: np.ndarray, sizes: tuple[int, ...]) -> float:
+    """max over all class counts of min_m sum_g P_gm(k_gm) (the prefix sums of each class's
+    sorted weights): the count relaxation by enumeration."""
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    m = w.shape[1]
+    prefixes = [
+        np.concatenate([np.zeros((1, m)), np.cumsum(-np.sort(-w[a:b], axis=0), axis=0)])
+        for a, b in zip(starts[:-1], starts[1:])
+    ]
+    per_class = [
+        [k for k in itertools.product(range(size + 1), repeat=m) if sum(k) == size]
+        for size in sizes
+    ]
+    best = 0.0
+    for ks in itertools.product(*per_class):
+        level = sum(p[np.array(k), np.arange(m)] for p, k in zip(prefixes, ks))
+        best = max(best, float(level.min()))
+    return best
+
+
+@pytest.mark.parametrize("spread", [1e-3, 0.3])
+@pytest.mark.parametrize("sizes,m", [((3, 3), 3), ((2, 3, 2), 3), ((4, 5), 2)])
+def test_prefix_bound_is_the_count_relaxation(sizes, m, spread):
+    """``prefix_bound`` equals the count relaxation by enumeration (to the integer rounding),
+    lies above the brute-force optimum of eq. 9, and its counts are feasible counts."""
+    from marl_irs.assignment.class_exact import prefix_bound
+
+    rng = np.random.default_rng(31 * len(sizes) + m)
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    for _ in range(3):
+        w = _classes(rng, sizes, m, spread)
+        relax, z_star = _count_relaxation_brute_force(w, sizes), _brute_force(w)
+        hint = np.zeros((len(sizes), m), dtype=np.int64)
+        hint[:, 0] = sizes
+        lb = 0.5 * z_star  # an incumbent well below the optimum
+        bound, counts, status = prefix_bound(
+            w, starts, hint, lb, float(w.max(1).sum()), 0.0, 20.0, math.inf, 0
+        )
+        assert status == "OPTIMAL"
+        assert relax <= bound <= relax * (1.0 + 1e-9)
+        assert bound >= z_star * (1.0 - 1e-12)
+        assert (counts >= 0).all() and (counts.sum(1) == sizes).all()
+
+
+def test_realize_tight_first_by_hand():
+    """Two trains, one class of 3 and one of 2: train 1 has the lower count bound, so it takes
+    its best elements first (element 1 of class 0, element 3 of class 1); train 0 gets the
+    rest. Counts are kept exactly."""
+    from marl_irs.assignment.class_exact import realize_tight_first
+
+    w = np.array(
+        [
+            [5.0, 1.0],
+            [5.1, 1.2],  # both trains' best of class 0: train 1 (tighter) takes it
+            [5.2, 1.1],
+            [0.5, 3.0],
+            [0.4, 3.1],
+        ]
+    )
+    starts = np.array([0, 3, 5])
+    counts = np.array([[2, 1], [1, 1]])  # train 0: 2 of class 0, 1 of class 1
+    t = realize_tight_first(w, starts, counts)
+    # levels: train 0 5.2 + 5.1 + 0.5 = 10.8, train 1 1.2 + 3.1 = 4.3: train 1 first
+    assert t.tolist() == [0, 1, 0, 0, 1]
+    assert served_by_train(w, t)[1] == pytest.approx(1.2 + 3.1)
+
+
+def test_prefix_stage_certifies_two_uavs():
+    """2 UAVs x 100 x 4, instance 1 of the benchmark row: ``exact`` at ``rel_gap = 0`` proves
+    it in the count relaxation's stage (its realisation meets its bound), before the
+    per-element CP-SAT."""
+    w = multi_weights(2, 10, 4, 1)
+    a = A.solve(w, "exact", rel_gap=0.0)
+    assert a.optimal and a.status == "optimal"
+    assert a.info["stage"] == "prefix" and a.info["prefix_status"] == "OPTIMAL"
+    assert a.objective >= a.info["prefix_bound"] * (1.0 - OPT_RTOL)

@@ -28,6 +28,7 @@ from marl_irs.assignment.bounds import (
     prefix_sums,
     split_bound,
 )
+from marl_irs.assignment.class_exact import PREFIX_MIN_CLASS_SIZE, prefix_stage
 from marl_irs.assignment.counts_np import class_counts_np
 from marl_irs.assignment.cpsat import fixed_seed, solve_cpsat
 from marl_irs.assignment.heuristics import greedy_pick, local_search, realize_counts
@@ -261,14 +262,21 @@ def _solve_exact_one(
             segments = class_segments(w)  # the class counts in CP-SAT's model
             if not 2 <= segments.size - 1 <= MAX_CLASSES:
                 segments = None
-            tc, bc, st = solve_cpsat(w, t, lb, ub, rel_gap, deadline, seed, work, segments)
-            info["cpsat_status"] = st
-            stage = "cpsat"
-            if tc is not None:
-                zc2 = float(served_by_train(w, tc).min())
-                if zc2 > lb:
-                    t, lb = tc, zc2
-                ub = min(ub, bc)
+            elif n >= PREFIX_MIN_CLASS_SIZE * (segments.size - 1):  # alike elements: the
+                # exact count relaxation first, and its counts realised
+                t, lb, ub = prefix_stage(
+                    w, segments, t, lb, ub, tol, rel_gap, work, deadline, seed, info
+                )
+                stage = "prefix"
+            if lb < ub * (1.0 - tol):
+                tc, bc, st = solve_cpsat(w, t, lb, ub, rel_gap, deadline, seed, work, segments)
+                info["cpsat_status"] = st
+                stage = "cpsat"
+                if tc is not None:
+                    zc2 = float(served_by_train(w, tc).min())
+                    if zc2 > lb:
+                        t, lb = tc, zc2
+                    ub = min(ub, bc)
     ub = max(ub, lb)
     info["stage"] = stage
     if lb >= ub * (1.0 - OPT_RTOL):

@@ -1,0 +1,155 @@
+"""The exact count relaxation of eq. 9 for several classes of alike elements (several UAV-IRSs)
+and the realisation of its counts, ahead of ``exact``'s per-element CP-SAT (issue 13).
+
+For any assignment, the weight class ``g`` gives train ``m`` is at most ``P_gm(k_gm)``, the sum
+of the class's ``k_gm`` largest weights for ``m`` (``k_gm`` the elements of ``g`` the train
+gets). So ``max Z`` s.t. ``sum_g P_gm(k_gm) >= Z`` for every train, ``sum_m k_gm = |g|``,
+``k`` integer, bounds eq. 9 from above. Unlike the class model of :mod:`.multiclass` (one
+tangent of ``P_gm`` per pair, at the warm start's counts) it uses ``P_gm`` itself (CP-SAT
+element constraints on the prefix sums of ceil-scaled integer weights), so its bound is the
+best any count-level argument gives: it ignores only that two trains may want the same
+element. Where the binding trains' best elements do not collide it is the optimum, and
+:func:`realize_tight_first` finds an assignment that meets it: the trains take their
+``k_gm`` best free elements of each class, the tightest train first.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from marl_irs.assignment.base import BOUND_SLACK, served_by_train
+from marl_irs.assignment.cpsat import deterministic_params, new_model, proof_gap
+from marl_irs.assignment.heuristics import local_search
+from marl_irs.assignment.multiclass import class_counts_of
+
+#: ``exact`` runs the count relaxation where the classes have at least this many elements on
+#: average (with classes of one or two elements, random weights say, it is the whole problem
+#: again, and the per-element CP-SAT does that better)
+PREFIX_MIN_CLASS_SIZE = 4
+#: integer scale of the count relaxation (as the per-element model's, :mod:`.cpsat`): the
+#: incumbent maps to 2^40 (rounding <= N / 2^40 relative)
+PREFIX_MODEL_SCALE = float(2**40)
+
+
+def prefix_bound(
+    w: np.ndarray,
+    starts: np.ndarray,
+    k_hint: np.ndarray,
+    lb: float,
+    ub: float,
+    rel_gap: float,
+    work_limit: float,
+    time_left_s: float,
+    seed: int | None,
+) -> tuple[float, np.ndarray | None, str]:
+    """The count relaxation's proven bound (module docstring) for ``w [N, M]`` with classes
+    ``starts [G + 1]`` and an assignment of objective ``lb > 0`` whose counts are ``k_hint
+    [G, M]`` (CP-SAT's hint); ``ub >= Z*`` caps the weights (no assignment's objective
+    changes). Returns (bound, the counts of the model's best solution, CP-SAT's status); the
+    bound is ``inf`` where CP-SAT stopped without one.
+
+    Integer weights ``W = floor(s w) + 1 >= s w`` (``s = 2^40 / lb``), so the prefix sums of
+    ``W`` bound those of ``s w`` and CP-SAT's bound ``B`` gives ``Z* <= B / s`` (inflated by
+    ``BOUND_SLACK``). ``Z`` is searched from ``floor(s lb) - N`` on (every assignment of
+    objective at least ``lb`` lies there), which is what makes the proof fast where ``lb``
+    is near the optimum. CP-SAT stops at :func:`.cpsat.proof_gap` for ``rel_gap = 0``,
+    ``rel_gap / 2`` otherwise, under :func:`.cpsat.deterministic_params`."""
+    from ortools.sat.python import cp_model
+
+    n, m = w.shape
+    g = starts.size - 1
+    s = PREFIX_MODEL_SCALE / lb
+    wi = np.floor(np.minimum(w, ub) * s).astype(np.int64) + 1
+    model = new_model()
+    k = [
+        [model.new_int_var(0, int(starts[c + 1] - starts[c]), "") for _ in range(m)]
+        for c in range(g)
+    ]
+    for c in range(g):
+        model.add(sum(k[c]) == int(starts[c + 1] - starts[c]))
+        for j in range(m):
+            model.add_hint(k[c][j], int(k_hint[c, j]))
+    z_hi = int(wi.sum(0).min())
+    z = model.new_int_var(min(int(math.floor(s * lb)) - n, z_hi), z_hi, "Z")
+    for j in range(m):
+        parts = []
+        for c in range(g):
+            top = np.sort(wi[starts[c] : starts[c + 1], j])[::-1]
+            prefix = np.concatenate([[0], np.cumsum(top)])
+            p = model.new_int_var(0, int(prefix[-1]), "")
+            model.add_element(k[c][j], [int(v) for v in prefix], p)
+            parts.append(p)
+        model.add(cp_model.LinearExpr.sum(parts) >= z)
+    model.maximize(z)
+    solver = cp_model.CpSolver()
+    gap = 0.5 * rel_gap if rel_gap > 0 else proof_gap(n / PREFIX_MODEL_SCALE)
+    deterministic_params(solver.parameters, work_limit, time_left_s, gap, seed)
+    st = solver.solve(model)
+    name = solver.status_name(st)
+    if st not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        return math.inf, None, name
+    counts = np.array([[solver.value(k[c][j]) for j in range(m)] for c in range(g)], np.int64)
+    return float(solver.best_objective_bound) / s * (1.0 + BOUND_SLACK), counts, name
+
+
+def realize_tight_first(w: np.ndarray, starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``train_of [N]`` giving each train ``counts[g, m]`` elements of class ``g``: trains in
+    increasing order of their count bound ``sum_g P_gm(counts[g, m])`` (the tightest first)
+    take their ``counts[g, m]`` best elements of each class among those still free. Where the
+    binding trains' best elements do not collide, the tightest train reaches its bound."""
+    n, m = w.shape
+    g = starts.size - 1
+    level = np.zeros(m)
+    for c in range(g):
+        cls = w[starts[c] : starts[c + 1]]
+        for j in range(m):
+            level[j] += np.sort(cls[:, j])[::-1][: counts[c, j]].sum()
+    t = np.full(n, -1, dtype=np.int64)
+    for c in range(g):
+        free = np.arange(starts[c], starts[c + 1])
+        for j in np.argsort(level, kind="stable"):
+            take = int(counts[c, j])
+            if take == 0:
+                continue
+            pick = free[np.argsort(-w[free, j], kind="stable")[:take]]
+            t[pick] = j
+            free = free[t[free] < 0]
+    return t
+
+
+def prefix_stage(
+    w: np.ndarray,
+    starts: np.ndarray,
+    t: np.ndarray,
+    lb: float,
+    ub: float,
+    tol: float,
+    rel_gap: float,
+    work: float,
+    deadline: float,
+    seed: int | None,
+    info: dict,
+) -> tuple[np.ndarray, float, float]:
+    """Several classes, before the per-element CP-SAT: the exact count relaxation's bound
+    (:func:`prefix_bound`, hinted with the best assignment's counts) and the realisation of
+    its counts, tightest train first (:func:`realize_tight_first`), polished by the local
+    search. Returns the best assignment, its objective and the bound."""
+    m = w.shape[1]
+    k0 = class_counts_of(starts, t, m)
+    bp, kp, st = prefix_bound(
+        w, starts, k0, lb, ub, rel_gap, work, deadline - time.perf_counter(), seed
+    )
+    info["prefix_status"] = st
+    info["prefix_bound"] = bp
+    ub = min(ub, bp)
+    if kp is not None and lb < ub * (1.0 - tol):
+        tc = local_search(
+            w, realize_tight_first(w, starts, kp), ub * (1.0 - tol), deadline, max_iter=400 * m
+        )
+        z = float(served_by_train(w, tc).min())
+        if z > lb:
+            t, lb = tc, z
+    return t, lb, ub
