@@ -173,10 +173,39 @@ def test_realize_tight_first_by_hand():
 
 def test_prefix_stage_certifies_two_uavs():
     """2 UAVs x 100 x 4, instance 1 of the benchmark row: ``exact`` at ``rel_gap = 0`` proves
-    it in the count relaxation's stage (its realisation meets its bound), before the
-    per-element CP-SAT."""
+    it in the class stage by the compiled count relaxation (its realisation meets its bound),
+    before any CP-SAT."""
     w = multi_weights(2, 10, 4, 1)
     a = A.solve(w, "exact", rel_gap=0.0)
     assert a.optimal and a.status == "optimal"
-    assert a.info["stage"] == "prefix" and a.info["prefix_status"] == "OPTIMAL"
+    assert a.info["stage"] == "classes" and a.info["class_status"] == "DP"
+    assert a.info["prefix_status"] == "DP" and "cpsat_status" not in a.info
     assert a.objective >= a.info["prefix_bound"] * (1.0 - OPT_RTOL)
+
+
+@pytest.mark.parametrize("spread", [1e-3, 0.3])
+@pytest.mark.parametrize("sizes,m", [((4, 4), 3), ((5, 4), 2), ((4, 6), 3)])
+def test_two_class_dp_is_the_count_relaxation(sizes, m, spread):
+    """The compiled two-class bisection (``class_dp``) brackets the enumerated count
+    relaxation: its bound lies at most ``rtol`` above it and never below, its counts are
+    feasible and reach the lower end; it agrees with CP-SAT's ``prefix_bound``."""
+    from marl_irs.assignment.class_exact import prefix_bound, two_class_prefix_bound
+
+    rng = np.random.default_rng(53 * len(sizes) + m + sum(sizes))
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    for _ in range(3):
+        w = _classes(rng, sizes, m, spread)
+        relax = _count_relaxation_brute_force(w, sizes)
+        lb, ub = 0.5 * relax, float(w.max(1).sum())
+        bound, counts = two_class_prefix_bound(w, starts, lb, ub, 1e-12)
+        assert relax * (1.0 - 1e-12) <= bound <= relax * (1.0 + 1e-12 + 2e-11)  # + slack
+        assert (counts.sum(1) == sizes).all() and (counts >= 0).all()
+        level = np.zeros(m)
+        for c, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
+            top = -np.sort(-w[a:b], axis=0)
+            level += np.array([top[: counts[c, j], j].sum() for j in range(m)])
+        assert level.min() >= relax * (1.0 - 2e-12)  # the counts reach the relaxation
+        hint = np.zeros((2, m), dtype=np.int64)
+        hint[:, 0] = sizes
+        b_cp, _, status = prefix_bound(w, starts, hint, lb, ub, 0.0, 20.0, math.inf, 0)
+        assert status == "OPTIMAL" and b_cp == pytest.approx(bound, rel=1e-9)

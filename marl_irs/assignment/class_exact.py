@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from marl_irs.assignment.base import BOUND_SLACK, served_by_train
+from marl_irs.assignment.class_dp import two_class_bound
 from marl_irs.assignment.cpsat import deterministic_params, new_model, proof_gap
 from marl_irs.assignment.heuristics import local_search
 from marl_irs.assignment.multiclass import class_counts_of
@@ -29,6 +30,10 @@ from marl_irs.assignment.multiclass import class_counts_of
 #: average (with classes of one or two elements, random weights say, it is the whole problem
 #: again, and the per-element CP-SAT does that better)
 PREFIX_MIN_CLASS_SIZE = 4
+#: two classes: the compiled bisection (:mod:`.class_dp`, ``O(M n^2)`` per step in the smaller
+#: class's size ``n``) where that class has at most this many elements (~1 ms at 100 elements
+#: and 4 trains), else CP-SAT on the count relaxation
+TWO_CLASS_DP_MAX = 256
 #: integer scale of the count relaxation (as the per-element model's, :mod:`.cpsat`): the
 #: incumbent maps to 2^40 (rounding <= N / 2^40 relative)
 PREFIX_MODEL_SCALE = float(2**40)
@@ -95,6 +100,43 @@ def prefix_bound(
     return float(solver.best_objective_bound) / s * (1.0 + BOUND_SLACK), counts, name
 
 
+def two_class_dp(starts: np.ndarray) -> bool:
+    """Whether the classes ``starts [G + 1]`` get the compiled two-class relaxation: two
+    classes of at least ``PREFIX_MIN_CLASS_SIZE`` elements, the smaller of at most
+    ``TWO_CLASS_DP_MAX``."""
+    sizes = np.diff(starts)
+    return sizes.size == 2 and PREFIX_MIN_CLASS_SIZE <= sizes.min() <= TWO_CLASS_DP_MAX
+
+
+def two_class_prefix_bound(
+    w: np.ndarray, starts: np.ndarray, lb: float, ub: float, rtol: float
+) -> tuple[float, np.ndarray | None]:
+    """:func:`prefix_bound` for two classes (``starts [3]``) by the compiled bisection of
+    :func:`.class_dp.two_class_bound` between ``lb`` (an assignment's objective, > 0) and
+    ``ub`` (a bound), to ``rtol`` relative, on the weights capped at ``ub``. Returns (the
+    bound, inflated by ``BOUND_SLACK``, and the counts ``[2, M]`` of the best split found, or
+    ``None`` where ``lb`` was not reachable in float64 after all)."""
+    sizes = np.diff(starts)
+    order = (0, 1) if sizes[0] <= sizes[1] else (1, 0)  # the smaller class is the budget
+    wc = np.minimum(w, ub)
+    prefix = []
+    for c in order:
+        top = -np.sort(-wc[starts[c] : starts[c + 1]], axis=0)  # [|c|, M], descending
+        prefix.append(
+            np.ascontiguousarray(np.vstack([np.zeros((1, w.shape[1])), np.cumsum(top, 0)]).T)
+        )
+    # ``lb`` a hair lower: an assignment's objective, summed in another order, may exceed
+    # its counts' prefix sums by a rounding
+    lo, hi, counts = two_class_bound(
+        prefix[0], prefix[1], float(lb) * (1.0 - 1e-12), float(ub), float(rtol)
+    )
+    bound = float(hi) * (1.0 + BOUND_SLACK)
+    counts = counts[list(order)] if order == (0, 1) else counts[[1, 0]]
+    if (counts < 0).any() or (counts.sum(1) != sizes).any():
+        return bound, None
+    return bound, counts
+
+
 def realize_tight_first(w: np.ndarray, starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """``train_of [N]`` giving each train ``counts[g, m]`` elements of class ``g``: trains in
     increasing order of their count bound ``sum_g P_gm(counts[g, m])`` (the tightest first)
@@ -134,14 +176,19 @@ def prefix_stage(
     info: dict,
 ) -> tuple[np.ndarray, float, float]:
     """Several classes, before the per-element CP-SAT: the exact count relaxation's bound
-    (:func:`prefix_bound`, hinted with the best assignment's counts) and the realisation of
+    (two classes: :func:`two_class_prefix_bound`, to a tenth of ``tol``; more:
+    :func:`prefix_bound`, hinted with the best assignment's counts) and the realisation of
     its counts, tightest train first (:func:`realize_tight_first`), polished by the local
     search. Returns the best assignment, its objective and the bound."""
     m = w.shape[1]
-    k0 = class_counts_of(starts, t, m)
-    bp, kp, st = prefix_bound(
-        w, starts, k0, lb, ub, rel_gap, work, deadline - time.perf_counter(), seed
-    )
+    if two_class_dp(starts):  # the compiled bisection (:mod:`.class_dp`)
+        bp, kp = two_class_prefix_bound(w, starts, lb, ub, 0.1 * tol)
+        st = "DP"
+    else:
+        k0 = class_counts_of(starts, t, m)
+        bp, kp, st = prefix_bound(
+            w, starts, k0, lb, ub, rel_gap, work, deadline - time.perf_counter(), seed
+        )
     info["prefix_status"] = st
     info["prefix_bound"] = bp
     ub = min(ub, bp)

@@ -28,7 +28,7 @@ from marl_irs.assignment.bounds import (
     prefix_sums,
     split_bound,
 )
-from marl_irs.assignment.class_exact import PREFIX_MIN_CLASS_SIZE, prefix_stage
+from marl_irs.assignment.class_exact import PREFIX_MIN_CLASS_SIZE, prefix_stage, two_class_dp
 from marl_irs.assignment.counts_np import class_counts_np
 from marl_irs.assignment.cpsat import fixed_seed, solve_cpsat
 from marl_irs.assignment.heuristics import greedy_pick, local_search, realize_counts
@@ -94,7 +94,10 @@ def _class_stage(
     (:func:`.counts_np.class_counts_np` on the class means) realised and polished by the local
     search as the warm start, then the class-count model's LP bound and the element LP at
     sub-class prices; with large classes, starts from the counts of sub-classes
-    (:func:`.multiclass.subclass_start`); then the class-count model's proven bound
+    (:func:`.multiclass.subclass_start`). With two classes of at most ``TWO_CLASS_DP_MAX``
+    elements in the smaller one, the exact count relaxation (:func:`.class_exact.prefix_stage`,
+    a compiled bisection) and the realisation of its counts end the stage (its bound is at
+    least as tight as the class model's). Otherwise the class-count model's proven bound
     (:mod:`.multiclass`, CP-SAT) and the realisation of its counts; if that leaves the gap
     open, the model once more with its tangents at the best assignment's counts (both bounds
     are valid: the smaller is kept).
@@ -117,6 +120,10 @@ def _class_stage(
             t, lb = tc, z
 
     polish(realize_class_counts(w, starts, k_fast), ub * (1.0 - tol))
+    if two_class_dp(starts) and lb < ub * (1.0 - tol):  # the exact count relaxation at once
+        t, lb, ub = prefix_stage(w, starts, t, lb, ub, tol, rel_gap, work, deadline, seed, info)
+        info["class_status"] = "DP"
+        return t, lb, ub
     large = n >= SUBCLASS_MIN_SIZE * g  # the within-class spread matters: sub-classes
     for rnd in range(2):
         if lb >= ub * (1.0 - tol):
@@ -262,8 +269,8 @@ def _solve_exact_one(
             segments = class_segments(w)  # the class counts in CP-SAT's model
             if not 2 <= segments.size - 1 <= MAX_CLASSES:
                 segments = None
-            elif n >= PREFIX_MIN_CLASS_SIZE * (segments.size - 1):  # alike elements: the
-                # exact count relaxation first, and its counts realised
+            elif "prefix_bound" not in info and n >= PREFIX_MIN_CLASS_SIZE * (segments.size - 1):
+                # alike elements: the exact count relaxation first, and its counts realised
                 t, lb, ub = prefix_stage(
                     w, segments, t, lb, ub, tol, rel_gap, work, deadline, seed, info
                 )
