@@ -83,3 +83,17 @@ class Assignment:
 def served_by_train(w: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Served weight ``[M]`` of every train under ``train_of = t [N]`` for ``w [N, M]``."""
     return np.bincount(t, weights=w[np.arange(w.shape[0]), t], minlength=w.shape[1])
+
+
+@dataclass(frozen=True)
+class StageLimits:
+    """What each stage of ``exact`` (one instance) runs under: ``tol`` the relative gap that
+    certifies (``max(rel_gap, OPT_RTOL)``), the requested ``rel_gap``, ``work`` deterministic
+    CP-SAT seconds per stage, the wall-clock ``deadline`` (``time.perf_counter()`` time, ``inf``
+    for none) and CP-SAT's ``seed``."""
+
+    tol: float
+    rel_gap: float
+    work: float
+    deadline: float
+    seed: int | None

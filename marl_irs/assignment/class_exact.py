@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from marl_irs.assignment.base import BOUND_SLACK, served_by_train
+from marl_irs.assignment.base import BOUND_SLACK, StageLimits, served_by_train
 from marl_irs.assignment.class_dp import two_class_bound
 from marl_irs.assignment.cpsat import deterministic_params, new_model, proof_gap
 from marl_irs.assignment.heuristics import local_search
@@ -168,26 +168,22 @@ def prefix_stage(
     t: np.ndarray,
     lb: float,
     ub: float,
-    tol: float,
-    rel_gap: float,
-    work: float,
-    deadline: float,
-    seed: int | None,
+    lim: StageLimits,
     info: dict,
 ) -> tuple[np.ndarray, float, float]:
     """Several classes, before the per-element CP-SAT: the exact count relaxation's bound
     (two classes: :func:`two_class_prefix_bound`, to a tenth of ``tol``; more:
     :func:`prefix_bound`, hinted with the best assignment's counts) and the realisation of
     its counts, tightest train first (:func:`realize_tight_first`), polished by the local
-    search. Returns the best assignment, its objective and the bound."""
-    m = w.shape[1]
+    search, all under ``lim``. Returns the best assignment, its objective and the bound."""
+    m, tol, deadline = w.shape[1], lim.tol, lim.deadline
     if two_class_dp(starts):  # the compiled bisection (:mod:`.class_dp`)
         bp, kp = two_class_prefix_bound(w, starts, lb, ub, 0.1 * tol)
         st = "DP"
     else:
         k0 = class_counts_of(starts, t, m)
         bp, kp, st = prefix_bound(
-            w, starts, k0, lb, ub, rel_gap, work, deadline - time.perf_counter(), seed
+            w, starts, k0, lb, ub, lim.rel_gap, lim.work, deadline - time.perf_counter(), lim.seed
         )
     info["prefix_status"] = st
     info["prefix_bound"] = bp

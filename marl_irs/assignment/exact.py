@@ -19,6 +19,7 @@ from marl_irs.assignment.base import (
     AssignmentNotProvenWarning,
     AssignmentTimeLimitWarning,
     AssignmentWorkLimitWarning,
+    StageLimits,
     served_by_train,
 )
 from marl_irs.assignment.bounds import (
@@ -79,16 +80,7 @@ MIN_GAP_SHARE_LEFT = 0.1
 
 
 def _class_stage(
-    w: np.ndarray,
-    t: np.ndarray,
-    lb: float,
-    ub: float,
-    tol: float,
-    rel_gap: float,
-    work: float,
-    deadline: float,
-    seed: int | None,
-    info: dict,
+    w: np.ndarray, t: np.ndarray, lb: float, ub: float, lim: StageLimits, info: dict
 ) -> tuple[np.ndarray, float, float]:
     """Several classes of alike elements (several UAV-IRSs): the ``fast`` class counts
     (:func:`.counts_np.class_counts_np` on the class means) realised and polished by the local
@@ -103,6 +95,7 @@ def _class_stage(
     are valid: the smaller is kept).
     Returns the best assignment, its objective and the (possibly lowered) bound."""
     n, m = w.shape
+    tol, rel_gap, work, deadline, seed = lim.tol, lim.rel_gap, lim.work, lim.deadline, lim.seed
     starts = class_segments(w)
     g = starts.size - 1
     if g < 2 or g > MAX_CLASSES or lb <= 0:
@@ -121,7 +114,7 @@ def _class_stage(
 
     polish(realize_class_counts(w, starts, k_fast), ub * (1.0 - tol))
     if two_class_dp(starts) and lb < ub * (1.0 - tol):  # the exact count relaxation at once
-        t, lb, ub = prefix_stage(w, starts, t, lb, ub, tol, rel_gap, work, deadline, seed, info)
+        t, lb, ub = prefix_stage(w, starts, t, lb, ub, lim, info)
         info["class_status"] = "DP"
         return t, lb, ub
     large = n >= SUBCLASS_MIN_SIZE * g  # the within-class spread matters: sub-classes
@@ -210,6 +203,7 @@ def _solve_exact_one(
         z = float(w[:, 0].sum())
         return t, z, z, "optimal", {"stage": "trivial"}
     tol = max(rel_gap, OPT_RTOL)
+    lim = StageLimits(tol, rel_gap, work, deadline, seed)
     order, pref = prefix_sums(w)
     zc, need = count_bound_from_prefix(pref, n)
     ub = zc * (1.0 + BOUND_SLACK)
@@ -225,7 +219,7 @@ def _solve_exact_one(
             t, served, lb = t2, s2, float(s2.min())
     stage = "bounds"
     if lb < ub * (1.0 - tol):
-        t, lb, ub = _class_stage(w, t, lb, ub, tol, rel_gap, work, deadline, seed, info)
+        t, lb, ub = _class_stage(w, t, lb, ub, lim, info)
         served = served_by_train(w, t)
         if "classes" in info:
             stage = "classes"
@@ -271,9 +265,7 @@ def _solve_exact_one(
                 segments = None
             elif "prefix_bound" not in info and n >= PREFIX_MIN_CLASS_SIZE * (segments.size - 1):
                 # alike elements: the exact count relaxation first, and its counts realised
-                t, lb, ub = prefix_stage(
-                    w, segments, t, lb, ub, tol, rel_gap, work, deadline, seed, info
-                )
+                t, lb, ub = prefix_stage(w, segments, t, lb, ub, lim, info)
                 stage = "prefix"
             if lb < ub * (1.0 - tol):
                 tc, bc, st = solve_cpsat(w, t, lb, ub, rel_gap, deadline, seed, work, segments)
