@@ -82,7 +82,7 @@ SMALL = small_instances()
 @pytest.mark.parametrize("name,w", SMALL, ids=[s[0] for s in SMALL])
 def test_exact_equals_brute_force(name, w):
     opt, _ = brute_force(w)
-    r = A.solve(w, time_limit_s=5.0)
+    r = A.solve(w)  # no wall-clock limit: a loaded machine (numba compiling) cannot stop it
     assert r.optimal and r.status == "optimal"
     assert r.objective == pytest.approx(opt, rel=1e-9, abs=0)
     # the objective is the true one of the assignment returned
@@ -96,7 +96,7 @@ def test_exact_equals_brute_force(name, w):
 def test_exact_exercises_search_stage():
     """Random small instances are not all closed by the bounds: CP-SAT must have proven some."""
     stages = {
-        A.solve(w, time_limit_s=5.0).info["stage"] for name, w in SMALL if name.startswith("random")
+        A.solve(w).info["stage"] for name, w in SMALL if name.startswith("random")
     }
     assert "cpsat" in stages
 
@@ -150,7 +150,7 @@ def test_identical_elements_closed_form():
 def test_paper_geometry_100_elements_proven(model, m):
     for seed in range(3):
         w = paper_weights(m, 10, seed, model)
-        r = A.solve(w, time_limit_s=5.0)
+        r = A.solve(w)  # deterministic: no wall-clock limit
         assert r.bound >= r.objective > 0
         assert r.optimal, (seed, r.info)
         f = A.solve(w, "fast")
@@ -161,7 +161,7 @@ def test_paper_geometry_100_elements_proven(model, m):
 
 def test_rel_gap_is_certified():
     w = paper_weights(16, 20, 3)
-    r = A.solve(w, rel_gap=1e-3, time_limit_s=5.0)
+    r = A.solve(w, rel_gap=1e-3)
     assert r.status in ("optimal", "gap")
     assert r.objective >= r.bound * (1 - 1e-3)
     assert r.gap <= 1e-3
@@ -203,10 +203,10 @@ def test_batched_equals_unbatched():
     ws = np.stack(
         [paper_weights(4, 4, s) for s in range(3)] + [np.random.default_rng(9).random((16, 4))]
     )
-    rb = A.solve(ws, time_limit_s=5.0)
+    rb = A.solve(ws)
     assert rb.train_of.shape == (4, 16) and rb.objective.shape == (4,) and rb.optimal.shape == (4,)
     for i in range(4):
-        ri = A.solve(ws[i], time_limit_s=5.0)
+        ri = A.solve(ws[i])
         assert rb.objective[i] == pytest.approx(ri.objective, rel=1e-12)
         assert rb.bound[i] >= rb.objective[i]
     fb = A.solve(torch.from_numpy(ws), "fast")

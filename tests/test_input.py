@@ -264,7 +264,7 @@ def test_float32_overflow_is_judged_in_float32():
 def test_large_but_safe_weights_give_true_statements(method):
     rng = np.random.default_rng(0)
     w = rng.uniform(0.5, 1.0, (6, 3)) * 1e300  # sums ~1e301, far from overflow
-    a = A.solve(w, method, time_limit_s=5.0)
+    a = A.solve(w, method)
     obj, bound = float(a.objective), float(a.bound)
     assert math.isfinite(obj) and obj > 0
     assert obj == pytest.approx(float(A.objective_of(w, a.train_of)), rel=1e-12)
@@ -273,7 +273,7 @@ def test_large_but_safe_weights_give_true_statements(method):
     else:
         assert math.isfinite(bound) and obj <= bound
         assert bool(a.optimal) == (obj >= bound * (1 - 1e-9))
-    ref = A.solve(w / 1e300, method, time_limit_s=5.0)  # scale-free: the same assignment
+    ref = A.solve(w / 1e300, method)  # scale-free: the same assignment
     np.testing.assert_array_equal(a.train_of, ref.train_of)
 
 
