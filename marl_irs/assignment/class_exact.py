@@ -1,5 +1,7 @@
 """The exact count relaxation of eq. 9 for several classes of alike elements (several UAV-IRSs)
-and the realisation of its counts, ahead of ``exact``'s per-element CP-SAT (issue 13).
+and the realisation of its counts (issue 13): with two classes ``exact``'s class stage solves
+it by the compiled bisection of :mod:`.class_dp` (in place of the class model's CP-SAT), with
+more classes by CP-SAT, just before the per-element CP-SAT (:func:`prefix_stage`).
 
 For any assignment, the weight class ``g`` gives train ``m`` is at most ``P_gm(k_gm)``, the sum
 of the class's ``k_gm`` largest weights for ``m`` (``k_gm`` the elements of ``g`` the train
