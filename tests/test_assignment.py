@@ -95,9 +95,7 @@ def test_exact_equals_brute_force(name, w):
 
 def test_exact_exercises_search_stage():
     """Random small instances are not all closed by the bounds: CP-SAT must have proven some."""
-    stages = {
-        A.solve(w).info["stage"] for name, w in SMALL if name.startswith("random")
-    }
+    stages = {A.solve(w).info["stage"] for name, w in SMALL if name.startswith("random")}
     assert "cpsat" in stages
 
 
