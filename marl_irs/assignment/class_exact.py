@@ -58,17 +58,17 @@ def prefix_bound(
     changes). Returns (bound, the counts of the model's best solution, CP-SAT's status); the
     bound is ``inf`` where CP-SAT stopped without one.
 
-    Integer weights ``W = floor(s w) + 1 >= s w`` (``s = 2^40 / lb``), so the prefix sums of
-    ``W`` bound those of ``s w`` and CP-SAT's bound ``B`` gives ``Z* <= B / s`` (inflated by
-    ``BOUND_SLACK``). ``Z`` is searched from ``floor(s lb) - N`` on (every assignment of
-    objective at least ``lb`` lies there), which is what makes the proof fast where ``lb``
-    is near the optimum. CP-SAT stops at :func:`.cpsat.proof_gap` for ``rel_gap = 0``,
+    Integer weights ``W = floor(s w) + 1 >= s w`` (``s = 2^40 / max(lb, 1e-6 ub)``), so the
+    prefix sums of ``W`` bound those of ``s w`` and CP-SAT's bound ``B`` gives ``Z* <= B / s``
+    (inflated by ``BOUND_SLACK``). ``Z`` is searched from ``floor(s lb) - N`` on (every
+    assignment of objective at least ``lb`` lies there), which is what makes the proof fast
+    where ``lb`` is near the optimum. CP-SAT stops at :func:`.cpsat.proof_gap` for ``rel_gap = 0``,
     ``rel_gap / 2`` otherwise, under :func:`.cpsat.deterministic_params`."""
     from ortools.sat.python import cp_model
 
     n, m = w.shape
     g = starts.size - 1
-    s = PREFIX_MODEL_SCALE / lb
+    s = PREFIX_MODEL_SCALE / max(lb, ub * 1e-6)  # as solve_cpsat: integer sums stay < 2^63
     wi = np.floor(np.minimum(w, ub) * s).astype(np.int64) + 1
     model = new_model()
     k = [
@@ -92,7 +92,7 @@ def prefix_bound(
         model.add(cp_model.LinearExpr.sum(parts) >= z)
     model.maximize(z)
     solver = cp_model.CpSolver()
-    gap = 0.5 * rel_gap if rel_gap > 0 else proof_gap(n / PREFIX_MODEL_SCALE)
+    gap = 0.5 * rel_gap if rel_gap > 0 else proof_gap(n / (s * lb))
     deterministic_params(solver.parameters, work_limit, time_left_s, gap, seed)
     st = solver.solve(model)
     name = solver.status_name(st)
@@ -173,7 +173,8 @@ def prefix_stage(
     lim: StageLimits,
     info: dict,
 ) -> tuple[np.ndarray, float, float]:
-    """Several classes, before the per-element CP-SAT: the exact count relaxation's bound
+    """Several classes (``exact``'s class stage for two, before the per-element CP-SAT for more):
+    the exact count relaxation's bound
     (two classes: :func:`two_class_prefix_bound`, to a tenth of ``tol``; more:
     :func:`prefix_bound`, hinted with the best assignment's counts) and the realisation of
     its counts, tightest train first (:func:`realize_tight_first`), polished by the local

@@ -80,9 +80,16 @@ MIN_GAP_SHARE_LEFT = 0.1
 
 
 def _class_stage(
-    w: np.ndarray, t: np.ndarray, lb: float, ub: float, lim: StageLimits, info: dict
+    w: np.ndarray,
+    starts: np.ndarray,
+    t: np.ndarray,
+    lb: float,
+    ub: float,
+    lim: StageLimits,
+    info: dict,
 ) -> tuple[np.ndarray, float, float]:
-    """Several classes of alike elements (several UAV-IRSs): the ``fast`` class counts
+    """Several classes of alike elements (several UAV-IRSs; ``starts [G + 1]``,
+    :func:`.multiclass.class_segments`): the ``fast`` class counts
     (:func:`.counts_np.class_counts_np` on the class means) realised and polished by the local
     search as the warm start, then the class-count model's LP bound and the element LP at
     sub-class prices; with large classes, starts from the counts of sub-classes
@@ -96,7 +103,6 @@ def _class_stage(
     Returns the best assignment, its objective and the (possibly lowered) bound."""
     n, m = w.shape
     tol, rel_gap, work, deadline, seed = lim.tol, lim.rel_gap, lim.work, lim.deadline, lim.seed
-    starts = class_segments(w)
     g = starts.size - 1
     if g < 2 or g > MAX_CLASSES or lb <= 0:
         return t, lb, ub
@@ -218,8 +224,10 @@ def _solve_exact_one(
         if s2.min() > lb:
             t, served, lb = t2, s2, float(s2.min())
     stage = "bounds"
+    segments = None  # the classes of alike elements, found once for the class and CP-SAT stages
     if lb < ub * (1.0 - tol):
-        t, lb, ub = _class_stage(w, t, lb, ub, lim, info)
+        segments = class_segments(w)
+        t, lb, ub = _class_stage(w, segments, t, lb, ub, lim, info)
         served = served_by_train(w, t)
         if "classes" in info:
             stage = "classes"
@@ -260,11 +268,12 @@ def _solve_exact_one(
     if lb < ub * (1.0 - tol) and time.perf_counter() < deadline:
         n_rows = np.unique(np.minimum(w, ub), axis=0).shape[0]
         if n_rows * m <= CPSAT_MAX_PAIRS and ub > 0:
-            segments = class_segments(w)  # the class counts in CP-SAT's model
-            if not 2 <= segments.size - 1 <= MAX_CLASSES:
-                segments = None
-            elif "prefix_bound" not in info and n >= PREFIX_MIN_CLASS_SIZE * (segments.size - 1):
-                # alike elements: the exact count relaxation first, and its counts realised
+            g = 0 if segments is None else segments.size - 1
+            if not 2 <= g <= MAX_CLASSES:
+                segments, g = None, 0  # else: the class counts in CP-SAT's model
+            if g and n >= PREFIX_MIN_CLASS_SIZE * g and "prefix_bound" not in info and lb > 0:
+                # alike elements, and the class stage has not run it (two classes): the exact
+                # count relaxation first, and its counts realised
                 t, lb, ub = prefix_stage(w, segments, t, lb, ub, lim, info)
                 stage = "prefix"
             if lb < ub * (1.0 - tol):
