@@ -18,10 +18,11 @@ def _one_torch_thread():
 
 @pytest.fixture(autouse=True, scope="session")
 def _compiled_kernels_warm():
-    """Compile the numba kernels (marl_irs.assignment.class_kernels, class_lp, search_kernel) for
-    both float dtypes once, before any test: on a fresh checkout (no numba cache) the first
-    call compiles for seconds, which would otherwise land inside a timed solver call (a test
-    with a wall-clock ``time_limit_s``)."""
+    """Compile the numba kernels (marl_irs.assignment.class_kernels, class_lp, search_kernel,
+    class_search, class_dp) once, for both float dtypes where they take either, before any
+    test: on a fresh checkout (no numba cache) the first call compiles for seconds, which
+    would otherwise land inside a timed solver call (a test with a wall-clock
+    ``time_limit_s``)."""
     import numpy as np
 
     from marl_irs.assignment.counts_np import class_counts_batch, class_swaps_batch
@@ -45,6 +46,13 @@ def _compiled_kernels_warm():
     from marl_irs.assignment.multiclass import realize_class_counts  # its compiled selection
 
     realize_class_counts(rng.random((4, 2)), np.array([0, 2, 4]), np.array([[1, 1], [2, 0]]))
+    from marl_irs.assignment.class_dp import two_class_bound  # the two-class relaxation
+    from marl_irs.assignment.multiclass import class_count_search  # the count search, LP dive
+
+    prefix = np.cumsum(np.vstack([np.zeros((1, 2)), rng.random((4, 2))]), 0).T.copy()
+    two_class_bound(prefix, prefix, 0.1, 10.0, 1e-3)
+    ci = np.array([[10, 20], [30, 5]], dtype=np.int64)
+    class_count_search(ci, ci // 5 + 1, np.array([3, 3]), np.array([[2, 1], [1, 2]]), 2, 0)
     yield
 
 
