@@ -6,7 +6,6 @@ and values that hold by construction (brute-force optimum, valid bounds, positiv
 from __future__ import annotations
 
 import csv
-import itertools
 import json
 import math
 import sys
@@ -22,16 +21,9 @@ sys.path.insert(0, str(EVAL))
 import bench_assignment_multi as BM  # noqa: E402
 from bench_assignment_common import multi_weights  # noqa: E402
 
+from tests.brute_force import eq9_optimum  # noqa: E402
+
 REL_GAP = 1e-3
-
-
-def _brute_force(w: np.ndarray) -> float:
-    """max over all M^N assignments of min_m served weight (eq. 9)."""
-    n, m = w.shape
-    t = np.array(list(itertools.product(range(m), repeat=n)))  # [M^N, N]
-    picked = w[np.arange(n), t]  # [M^N, N]
-    served = np.stack([(picked * (t == j)).sum(1) for j in range(m)], 1)
-    return float(served.min(1).max())
 
 
 def test_multi_weights_shape_and_independent_uavs():
@@ -53,7 +45,7 @@ def test_multi_instance_against_brute_force():
     certified; fast and plain CP-SAT are at most it; ratios to the best exact in (0, 1]."""
     case = BM.MultiCase(2, 2, 3, (0.0, REL_GAP))
     rows = BM.run_instance(case, seed=1, cpsat_limit_s=5.0, repeats=1)
-    opt = _brute_force(multi_weights(2, 2, 3, 1))
+    opt = eq9_optimum(multi_weights(2, 2, 3, 1))
     by = {(r["method"], r["rel_gap"]): r for r in rows if r["method"] != "fast"}
     fast = next(r for r in rows if r["method"] == "fast")
     assert [r["method"] for r in rows] == ["exact", "exact", "fast", "cpsat_plain"]

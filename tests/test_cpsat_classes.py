@@ -18,20 +18,12 @@ from marl_irs import assignment as A
 from marl_irs.assignment.base import OPT_RTOL, served_by_train
 from marl_irs.assignment.cpsat import solve_cpsat
 from marl_irs.assignment.multiclass import class_segments
+from tests.brute_force import eq9_optimum
 
 EVAL = Path(__file__).resolve().parents[1] / "eval"
 sys.path.insert(0, str(EVAL))
 
 from bench_assignment_common import multi_weights  # noqa: E402
-
-
-def _brute_force(w: np.ndarray) -> float:
-    """max over all M^N assignments of min_m served weight (eq. 9)."""
-    n, m = w.shape
-    t = np.array(list(itertools.product(range(m), repeat=n)))  # [M^N, N]
-    picked = w[np.arange(n), t]
-    served = np.stack([(picked * (t == j)).sum(1) for j in range(m)], 1)
-    return float(served.min(1).max())
 
 
 def _classes(rng: np.random.Generator, sizes: tuple[int, ...], m: int, spread: float):
@@ -58,7 +50,7 @@ def test_class_counts_model_equals_brute_force(sizes, m, spread):
         segments = np.concatenate([[0], np.cumsum(sizes)])  # valid for any partition
         if spread < 0.05:  # alike rows: ``exact`` finds the same classes
             assert np.array_equal(class_segments(w), segments)
-        z_star = _brute_force(w)
+        z_star = eq9_optimum(w)
         hint = np.zeros(w.shape[0], dtype=np.int64)
         lb = max(float(served_by_train(w, hint).min()), 1e-3 * z_star)
         ub = float(w.max(1).sum())  # every element's best weight: a valid bound
@@ -135,7 +127,7 @@ def test_prefix_bound_is_the_count_relaxation(sizes, m, spread):
     starts = np.concatenate([[0], np.cumsum(sizes)])
     for _ in range(3):
         w = _classes(rng, sizes, m, spread)
-        relax, z_star = _count_relaxation_brute_force(w, sizes), _brute_force(w)
+        relax, z_star = _count_relaxation_brute_force(w, sizes), eq9_optimum(w)
         hint = np.zeros((len(sizes), m), dtype=np.int64)
         hint[:, 0] = sizes
         lb = 0.5 * z_star  # an incumbent well below the optimum

@@ -4,7 +4,6 @@ deterministic work limit and its errors."""
 
 from __future__ import annotations
 
-import itertools
 import warnings
 
 import numpy as np
@@ -28,16 +27,7 @@ from marl_irs.channel import additive_weight_factors, element_weights, served_we
 from marl_irs.envs import build_config
 from marl_irs.sim import Simulator, channel_weights
 from marl_irs.sim.slot import fast_product_slot
-
-
-def brute_force(w: np.ndarray) -> float:
-    n, m = w.shape
-    best = -1.0
-    for t in itertools.product(range(m), repeat=n):
-        s = np.zeros(m)
-        np.add.at(s, list(t), w[np.arange(n), list(t)])
-        best = max(best, s.min())
-    return best
+from tests.brute_force import eq9_optimum
 
 
 def class_instance(rng, sizes, m, spread):
@@ -61,7 +51,7 @@ def test_exact_equals_brute_force_on_classes(sizes, m, spread):
     rng = np.random.default_rng(hash((sizes, m, spread)) % 2**32)
     for _ in range(3):
         w = class_instance(rng, sizes, m, spread)
-        opt = brute_force(w)
+        opt = eq9_optimum(w)
         ex = A.solve(w, rel_gap=0.0)
         assert ex.optimal and ex.objective == pytest.approx(opt, rel=1e-9)
         assert ex.bound >= opt * (1 - 1e-12)
@@ -72,7 +62,7 @@ def test_exact_equals_brute_force_on_classes(sizes, m, spread):
         batch = A.solve(torch.from_numpy(np.stack([w, w[::-1].copy()])), rel_gap=0.0)
         assert bool(batch.optimal.all())
         assert float(batch.objective[0]) == pytest.approx(opt, rel=1e-9)
-        assert float(batch.objective[1]) == pytest.approx(brute_force(w[::-1]), rel=1e-9)
+        assert float(batch.objective[1]) == pytest.approx(eq9_optimum(w[::-1]), rel=1e-9)
 
 
 @pytest.mark.parametrize("sizes,m", CASES)
@@ -82,7 +72,7 @@ def test_class_model_bound_is_valid(sizes, m):
     rng = np.random.default_rng(7 + len(sizes) * m)
     for spread in (1e-3, 0.3):
         w = class_instance(rng, sizes, m, spread)
-        opt = brute_force(w)
+        opt = eq9_optimum(w)
         starts = np.concatenate([[0], np.cumsum(sizes)])
         for _ in range(3):
             k0 = np.stack([rng.multinomial(c, np.ones(m) / m) for c in sizes])
