@@ -133,7 +133,7 @@ def two_class_prefix_bound(
         prefix[0], prefix[1], float(lb) * (1.0 - 1e-12), float(ub), float(rtol)
     )
     bound = float(hi) * (1.0 + BOUND_SLACK)
-    counts = counts[list(order)] if order == (0, 1) else counts[[1, 0]]
+    counts = counts[list(order)]  # rows back in class order
     if (counts < 0).any() or (counts.sum(1) != sizes).any():
         return bound, None
     return bound, counts

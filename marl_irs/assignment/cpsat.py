@@ -191,11 +191,10 @@ def _add_class_counts(
     from ortools.sat.python import cp_model
 
     m = wi.shape[1]
-    g = int(row_cls.max()) + 1
+    rows_of = [np.flatnonzero(row_cls == gi) for gi in range(int(row_cls.max()) + 1)]
     for j in range(m):
         parts = []
-        for gi in range(g):
-            members = np.flatnonzero(row_cls == gi)
+        for members in rows_of:
             yv = [y[r][j] for r in members]
             coef = [int(wi[r, j]) for r in members]
             size = int(cnt[members].sum())
