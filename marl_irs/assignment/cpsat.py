@@ -93,7 +93,7 @@ def solve_cpsat(
     ``Z <= Z* <= ub``) and scaled by ``s = 2^40 / lb``; ``W = floor(s w) + 1 >= s w``, so for
     every assignment ``Z_int >= s Z`` and CP-SAT's proven bound ``B`` gives ``Z* <= B / s``.
 
-    With classes of alike elements (``starts [G + 1]``, :func:`.multiclass.class_segments`,
+    With classes of alike elements (``starts [G + 1]``, :func:`.multiclass.proof_segments`,
     ``G >= 2``) the model also has the class counts: per class ``g`` of at least two elements
     and train ``m`` the count ``k_gm`` and the weight ``S_gm`` the class gives the train, with
     ``S_gm <= P_gm(k_gm)`` (``P_gm``: the sum of the class's ``k`` largest integer weights for

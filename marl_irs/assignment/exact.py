@@ -42,9 +42,9 @@ from marl_irs.assignment.multiclass import (
     class_lp_bound,
     class_model_coefficients,
     class_model_value,
-    class_segments,
     count_search_kicks,
     element_dual_bound,
+    proof_segments,
     realize_class_counts,
     subclass_prices,
     subclass_start,
@@ -89,7 +89,7 @@ def _class_stage(
     info: dict,
 ) -> tuple[np.ndarray, float, float]:
     """Several classes of alike elements (several UAV-IRSs; ``starts [G + 1]``,
-    :func:`.multiclass.class_segments`): the ``fast`` class counts
+    :func:`.multiclass.proof_segments`): the ``fast`` class counts
     (:func:`.counts_np.class_counts_np` on the class means) realised and polished by the local
     search as the warm start, then the class-count model's LP bound and the element LP at
     sub-class prices; with large classes, starts from the counts of sub-classes
@@ -226,7 +226,7 @@ def _solve_exact_one(
     stage = "bounds"
     segments = None  # the classes of alike elements, found once for the class and CP-SAT stages
     if lb < ub * (1.0 - tol):
-        segments = class_segments(w)
+        segments = proof_segments(w)
         t, lb, ub = _class_stage(w, segments, t, lb, ub, lim, info)
         served = served_by_train(w, t)
         if "classes" in info:

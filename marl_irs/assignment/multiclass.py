@@ -37,6 +37,17 @@ from marl_irs.assignment.cpsat import deterministic_params, new_model
 CPSAT_GAP_SHARES = (0.8, 0.1)
 #: the class stage runs for at most this many classes
 MAX_CLASSES = 64
+#: :func:`proof_segments` splits a class at a step from one element to the next above this
+#: (relative) ...
+SPLIT_MIN_RTOL = 1e-4
+#: ... that is at least this many times every other step of the class ...
+SPLIT_DOMINANCE = 3.0
+#: ... cutting the class at most this many times (up to 8 UAVs merged into one class) ...
+SPLIT_MAX_CUTS = 7
+#: ... into parts of at least this many elements (an IRS of up to 8 x 8, whose up to 7 row
+#: ends can dominate the steps within its rows, is never cut into its rows; from 9 x 9 on it
+#: has more row ends than cuts)
+SPLIT_MIN_SIZE = 32
 #: integer scale of the class model: the warm-start objective maps to about this value
 #: (rounding error per train <= G / scale, relative)
 CLASS_MODEL_SCALE = float(2**30)
@@ -61,6 +72,40 @@ def class_segments(w: np.ndarray) -> np.ndarray:
     a, b = w[1:], w[:-1]
     jump = (np.abs(a - b) > FAST_CLASS_RTOL * np.maximum(a, b)).any(-1)
     return np.concatenate([[0], np.flatnonzero(jump) + 1, [w.shape[0]]])
+
+
+def proof_segments(w: np.ndarray) -> np.ndarray:
+    """The classes ``exact`` proves with ``[G + 1]``: :func:`class_segments`, each class then
+    cut at its ``k`` largest steps from one element to the next, for the least ``k <=
+    SPLIT_MAX_CUTS`` whose ``k``-th largest step exceeds ``SPLIT_MIN_RTOL`` and is at least
+    ``SPLIT_DOMINANCE`` times every other step of the class, where every part keeps at least
+    ``SPLIT_MIN_SIZE`` elements (no cut otherwise), at most ``MAX_CLASSES`` classes in all.
+
+    Why: UAV-IRSs a few metres apart have weights within ``FAST_CLASS_RTOL`` of each other, so
+    the ``fast`` rule merges them, and the merged class's spread (the steps between the UAVs)
+    leaves every class bound loose; within one IRS the largest steps (the grid's row ends) are
+    alike, so no few of them dominate. Any partition of the elements gives valid class
+    bounds; this one only makes them tighter."""
+    a, b = w[1:], w[:-1]
+    top = np.maximum(a, b)
+    step = np.where(top > 0, np.abs(a - b) / np.where(top > 0, top, 1.0), 0.0).max(-1)
+    coarse = class_segments(w)
+    if coarse.size - 1 > MAX_CLASSES:  # no class structure for the class stage anyway
+        return coarse
+    cuts = [coarse]
+    room = MAX_CLASSES - (coarse.size - 1)
+    for lo, hi in zip(coarse[:-1], coarse[1:]):
+        s = step[lo : hi - 1]
+        order = np.argsort(-s, kind="stable")
+        desc = np.append(s[order], 0.0)
+        for k in range(1, min(SPLIT_MAX_CUTS, room, s.size) + 1):
+            if desc[k - 1] > SPLIT_MIN_RTOL and desc[k - 1] >= SPLIT_DOMINANCE * desc[k]:
+                at = np.sort(lo + 1 + order[:k])
+                if np.diff(np.concatenate([[lo], at, [hi]])).min() >= SPLIT_MIN_SIZE:
+                    cuts.append(at)
+                    room -= k
+                break
+    return np.unique(np.concatenate(cuts)).astype(np.int64)
 
 
 def class_counts_of(starts: np.ndarray, t: np.ndarray, m: int) -> np.ndarray:
