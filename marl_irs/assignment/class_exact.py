@@ -7,12 +7,13 @@ For any assignment, the weight class ``g`` gives train ``m`` is at most ``P_gm(k
 of the class's ``k_gm`` largest weights for ``m`` (``k_gm`` the elements of ``g`` the train
 gets). So ``max Z`` s.t. ``sum_g P_gm(k_gm) >= Z`` for every train, ``sum_m k_gm = |g|``,
 ``k`` integer, bounds eq. 9 from above. Unlike the class model of :mod:`.multiclass` (one
-tangent of ``P_gm`` per pair, at the warm start's counts) it uses ``P_gm`` itself (CP-SAT
-element constraints on the prefix sums of ceil-scaled integer weights), so its bound is the
-best any count-level argument gives: it ignores only that two trains may want the same
-element. Where the binding trains' best elements do not collide it is the optimum, and
-:func:`realize_tight_first` finds an assignment that meets it: the trains take their
-``k_gm`` best free elements of each class, the tightest train first.
+tangent of ``P_gm`` per pair, at the warm start's counts) it uses ``P_gm`` itself (on the
+prefix sums of ceil-scaled integer weights, as all its tangents, whose LP relaxation is the
+concave envelope: :func:`tangent_points`), so its bound is the best any count-level argument
+gives: it ignores only that two trains may want the same element. Where the binding trains'
+best elements do not collide it is the optimum, and :func:`realize_tight_first` finds an
+assignment that meets it: the trains take their ``k_gm`` best free elements of each class,
+the tightest train first.
 """
 
 from __future__ import annotations
@@ -36,6 +37,18 @@ PREFIX_MIN_CLASS_SIZE = 4
 #: class's size ``n``) where that class has at most this many elements (~1 ms at 100 elements
 #: and 4 trains), else CP-SAT on the count relaxation
 TWO_CLASS_DP_MAX = 256
+#: the count relaxation models each prefix sum by its tangents (:func:`tangent_points`): all
+#: of them for classes of up to this many elements, a linear model whose LP relaxation is the
+#: concave envelope itself (CP-SAT's element constraint on the prefix sums, which this
+#: replaces, has a weak LP: 4 UAVs x 100 x 8 evaluation slots ran 15-20 deterministic
+#: seconds for what the tangents prove in 0.0-0.1) ...
+PREFIX_ALL_TANGENTS = 256
+#: ... for larger classes those within this many of the hint's count ...
+PREFIX_TANGENT_WINDOW = 64
+#: ... and every this-many-th
+PREFIX_TANGENT_STRIDE = 16
+#: CP-SAT's ``linearization_level`` on the count relaxation
+PREFIX_LINEARIZATION_LEVEL = 2
 #: integer scale of the count relaxation (as the per-element model's, :mod:`.cpsat`): the
 #: incumbent maps to 2^40 (rounding <= N / 2^40 relative)
 PREFIX_MODEL_SCALE = float(2**40)
@@ -87,19 +100,38 @@ def prefix_bound(
             top = np.sort(wi[starts[c] : starts[c + 1], j])[::-1]
             prefix = np.concatenate([[0], np.cumsum(top)])
             p = model.new_int_var(0, int(prefix[-1]), "")
-            model.add_element(k[c][j], [int(v) for v in prefix], p)
+            for a in tangent_points(top.size, int(k_hint[c, j])):  # p <= P(a) + (k - a) d(a)
+                d = int(top[a])
+                model.add(p - d * k[c][j] <= int(prefix[a]) - a * d)
             parts.append(p)
         model.add(cp_model.LinearExpr.sum(parts) >= z)
     model.maximize(z)
     solver = cp_model.CpSolver()
     gap = 0.5 * rel_gap if rel_gap > 0 else proof_gap(n / (s * lb))
     deterministic_params(solver.parameters, work_limit, time_left_s, gap, seed)
+    # the LP at every node, with cuts: at the default level CP-SAT's search left tiny models
+    # (2 classes of 3, 3 trains) at their work limit within 1e-11 of the optimum
+    solver.parameters.linearization_level = PREFIX_LINEARIZATION_LEVEL
     st = solver.solve(model)
     name = solver.status_name(st)
     if st not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         return math.inf, None, name
     counts = np.array([[solver.value(k[c][j]) for j in range(m)] for c in range(g)], np.int64)
     return float(solver.best_objective_bound) / s * (1.0 + BOUND_SLACK), counts, name
+
+
+def tangent_points(size: int, hint: int) -> np.ndarray:
+    """Where the count relaxation takes the tangents of a class's prefix sums ``P`` (``size``
+    elements, the hint's count ``hint``): every ``a`` in ``0 .. size - 1`` for classes of up to
+    ``PREFIX_ALL_TANGENTS`` elements, else those within ``PREFIX_TANGENT_WINDOW`` of the hint
+    and every ``PREFIX_TANGENT_STRIDE``-th, with the last. ``P`` is concave, so each tangent
+    ``P(a) + (k - a) (P(a + 1) - P(a))`` lies above it at every integer ``k`` and meets it at
+    ``k = a`` and ``a + 1``: the least of all tangents is ``P`` itself, the least of some is a
+    valid upper model that is exact where they are."""
+    if size <= PREFIX_ALL_TANGENTS:
+        return np.arange(size)
+    near = np.arange(max(hint - PREFIX_TANGENT_WINDOW, 0), min(hint + PREFIX_TANGENT_WINDOW, size))
+    return np.unique(np.concatenate([near, np.arange(0, size, PREFIX_TANGENT_STRIDE), [size - 1]]))
 
 
 def two_class_dp(starts: np.ndarray) -> bool:

@@ -265,26 +265,24 @@ def _solve_exact_one(
         served = served_by_train(w, t)
         lb = float(served.min())
         stage = "local_search"
-    if lb < ub * (1.0 - tol) and time.perf_counter() < deadline:
-        n_rows = np.unique(np.minimum(w, ub), axis=0).shape[0]
-        if n_rows * m <= CPSAT_MAX_PAIRS and ub > 0:
-            g = 0 if segments is None else segments.size - 1
-            if not 2 <= g <= MAX_CLASSES:
-                segments, g = None, 0  # else: the class counts in CP-SAT's model
-            if g and n >= PREFIX_MIN_CLASS_SIZE * g and "prefix_bound" not in info and lb > 0:
-                # alike elements, and the class stage has not run it (two classes): the exact
-                # count relaxation first, and its counts realised
-                t, lb, ub = prefix_stage(w, segments, t, lb, ub, lim, info)
-                stage = "prefix"
-            if lb < ub * (1.0 - tol):
-                tc, bc, st = solve_cpsat(w, t, lb, ub, rel_gap, deadline, seed, work, segments)
-                info["cpsat_status"] = st
-                stage = "cpsat"
-                if tc is not None:
-                    zc2 = float(served_by_train(w, tc).min())
-                    if zc2 > lb:
-                        t, lb = tc, zc2
-                    ub = min(ub, bc)
+    if lb < ub * (1.0 - tol) and time.perf_counter() < deadline and ub > 0:
+        g = 0 if segments is None else segments.size - 1
+        if not 2 <= g <= MAX_CLASSES:
+            segments, g = None, 0  # else: the class counts in CP-SAT's model
+        if g and n >= PREFIX_MIN_CLASS_SIZE * g and "prefix_bound" not in info and lb > 0:
+            # alike elements, and the class stage has not run it (two classes): the exact
+            # count relaxation (a model of G x M counts, whatever N) and its counts realised
+            t, lb, ub = prefix_stage(w, segments, t, lb, ub, lim, info)
+            stage = "prefix"
+        if lb < ub * (1.0 - tol) and _rows(w, ub) * m <= CPSAT_MAX_PAIRS:
+            tc, bc, st = solve_cpsat(w, t, lb, ub, rel_gap, deadline, seed, work, segments)
+            info["cpsat_status"] = st
+            stage = "cpsat"
+            if tc is not None:
+                zc2 = float(served_by_train(w, tc).min())
+                if zc2 > lb:
+                    t, lb = tc, zc2
+                ub = min(ub, bc)
     ub = max(ub, lb)
     info["stage"] = stage
     if lb >= ub * (1.0 - OPT_RTOL):
@@ -293,10 +291,7 @@ def _solve_exact_one(
         status = "gap"
     elif time.perf_counter() >= deadline:
         status = "time_limit"  # the wall-clock limit stopped a stage
-    elif info.get("cpsat_status") in ("FEASIBLE", "UNKNOWN") or info.get("class_status") in (
-        "FEASIBLE",
-        "UNKNOWN",
-    ):
+    elif any(info.get(k) in ("FEASIBLE", "UNKNOWN") for k in _CPSAT_STAGES):
         # a CP-SAT stage stopped at a limit: its budget, or (when one is set) the clock, which
         # CP-SAT can stop at a little before the deadline
         status = "work_limit" if deadline == math.inf else "time_limit"
@@ -304,6 +299,15 @@ def _solve_exact_one(
         status = "incomplete"  # every stage ran to its end (too large for CP-SAT)
     return t, lb, ub, status, info
 
+
+def _rows(w: np.ndarray, ub: float) -> int:
+    """Distinct rows of ``w`` capped at ``ub``: the element rows of the per-element CP-SAT."""
+    return np.unique(np.minimum(w, ub), axis=0).shape[0]
+
+
+#: the ``info`` keys of the CP-SAT stages' statuses: one stopped at a limit makes the status
+#: ``work_limit`` (or ``time_limit``), not ``incomplete``
+_CPSAT_STAGES = ("cpsat_status", "class_status", "prefix_status")
 
 _STATUS_RANK = {
     "optimal": 0,
