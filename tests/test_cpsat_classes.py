@@ -140,6 +140,46 @@ def test_prefix_bound_is_the_count_relaxation(sizes, m, spread):
         assert (counts >= 0).all() and (counts.sum(1) == sizes).all()
 
 
+def test_tangent_points_by_hand():
+    """All tangents up to PREFIX_ALL_TANGENTS elements; beyond, the window around the hint,
+    every PREFIX_TANGENT_STRIDE-th and the last, sorted and unique."""
+    from marl_irs.assignment import class_exact as ce
+
+    assert ce.tangent_points(5, 2).tolist() == [0, 1, 2, 3, 4]
+    assert ce.tangent_points(ce.PREFIX_ALL_TANGENTS, 0).size == ce.PREFIX_ALL_TANGENTS
+    pts = ce.tangent_points(1024, 500)
+    window = set(range(500 - ce.PREFIX_TANGENT_WINDOW, 500 + ce.PREFIX_TANGENT_WINDOW))
+    stride = set(range(0, 1024, ce.PREFIX_TANGENT_STRIDE))
+    assert pts.tolist() == sorted(window | stride | {1023})
+    assert ce.tangent_points(1024, 0)[: ce.PREFIX_TANGENT_WINDOW].tolist() == list(
+        range(ce.PREFIX_TANGENT_WINDOW)
+    )
+
+
+@pytest.mark.parametrize("sizes,m", [((3, 3), 3), ((2, 3, 2), 3)])
+def test_prefix_bound_with_some_tangents_is_still_a_bound(monkeypatch, sizes, m):
+    """With only some tangents of each prefix sum (forced: a window of 1 around the hint and
+    every 2nd) the model is a relaxation of the count relaxation: its bound lies at or above
+    the enumerated relaxation and the brute-force optimum of eq. 9."""
+    from marl_irs.assignment import class_exact as ce
+
+    monkeypatch.setattr(ce, "PREFIX_ALL_TANGENTS", 0)
+    monkeypatch.setattr(ce, "PREFIX_TANGENT_WINDOW", 1)
+    monkeypatch.setattr(ce, "PREFIX_TANGENT_STRIDE", 2)
+    rng = np.random.default_rng(7 * len(sizes) + m)
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    for _ in range(3):
+        w = _classes(rng, sizes, m, 0.3)
+        relax, z_star = _count_relaxation_brute_force(w, sizes), eq9_optimum(w)
+        hint = np.zeros((len(sizes), m), dtype=np.int64)
+        hint[:, 0] = sizes
+        bound, _, status = ce.prefix_bound(
+            w, starts, hint, 0.5 * z_star, float(w.max(1).sum()), 0.0, 20.0, math.inf, 0
+        )
+        assert status == "OPTIMAL"
+        assert bound >= relax * (1.0 - 1e-12) and bound >= z_star * (1.0 - 1e-12)
+
+
 def test_realize_tight_first_by_hand():
     """Two trains, one class of 3 and one of 2: train 1 has the lower count bound, so it takes
     its best elements first (element 1 of class 0, element 3 of class 1); train 0 gets the
@@ -201,3 +241,21 @@ def test_two_class_dp_is_the_count_relaxation(sizes, m, spread):
         hint[:, 0] = sizes
         b_cp, _, status = prefix_bound(w, starts, hint, lb, ub, 0.0, 20.0, math.inf, 0)
         assert status == "OPTIMAL" and b_cp == pytest.approx(bound, rel=1e-9)
+
+
+def test_count_relaxation_certifies_a_large_four_uav_slot():
+    """A slot of the static baseline's rollouts on the 4 x 8 held-out set (scenario seed 4242,
+    4 UAVs x 100 elements x 8 trains; ``tests/data/eval_slot_4x100x8.npy``, captured at
+    4184a9b, where it stopped ``incomplete`` at a gap of 1.07e-3): too many pairs for the
+    per-element CP-SAT, the class stage leaves the gap open, and the count relaxation (its
+    tangents' model) with its counts realised certifies 1e-3 within 2 deterministic
+    seconds."""
+    from marl_irs.assignment.exact import CPSAT_MAX_PAIRS
+
+    w = np.load(Path(__file__).parent / "data" / "eval_slot_4x100x8.npy", allow_pickle=False)
+    assert w.shape == (400, 8) and w.size > CPSAT_MAX_PAIRS
+    a = A.solve(w, "exact", rel_gap=1e-3, work_limit=2.0)
+    assert a.status == "gap" and a.info["stage"] == "prefix"
+    assert a.info["prefix_status"] == "OPTIMAL" and "cpsat_status" not in a.info
+    assert a.objective >= a.bound * (1.0 - 1e-3)
+    assert a.objective == pytest.approx(served_by_train(w, a.train_of).min(), rel=1e-12)
