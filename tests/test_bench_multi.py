@@ -71,7 +71,8 @@ def test_subclass_starts_certify_large_spread_irss(seed, monkeypatch):
     bound; the starts from sub-class counts (``exact.SUBCLASS_START_DEPTHS``) certify 1e-3.
     Without them (and without the count search, which since issue 13's count search certifies
     instance 11 on its own, at 9.98e-4) the same call is not certified (what the benchmark
-    measured before)."""
+    measured before); on instance 11 the count relaxation (run at any ``N`` since 3f63055)
+    certifies it after the class stage as well, so it is switched off there too."""
     import warnings
 
     from marl_irs import assignment as A
@@ -90,6 +91,10 @@ def test_subclass_starts_certify_large_spread_irss(seed, monkeypatch):
             return k0, int((ci + di * k0).sum(0).min())
 
         monkeypatch.setattr(E, "class_count_search", no_search)
+    if seed == 11:  # the count relaxation and its realisation certify it on their own
+        p = A.solve(w, "exact", rel_gap=REL_GAP, work_limit=2.0)
+        assert float(p.gap) <= REL_GAP and p.info["stage"] == "prefix", (p.gap, p.info)
+    monkeypatch.setattr(E, "prefix_stage", lambda w, starts, t, lb, ub, lim, info: (t, lb, ub))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", A.AssignmentNotProvenWarning)
         b = A.solve(w, "exact", rel_gap=REL_GAP)
