@@ -103,8 +103,6 @@ def test_close_uavs_certify(base_m, train_x_m):
         warnings.simplefilter("error", A.AssignmentNotProvenWarning)
         a = A.solve(w, "exact", rel_gap=1e-3, work_limit=2.0)
     assert a.status in ("optimal", "gap") and a.info["classes"] == 2
-    served = np.bincount(a.train_of, minlength=4)  # every train served
-    assert (served > 0).all()
-    z = min(w[a.train_of == m, m].sum() for m in range(4))
-    assert a.objective == pytest.approx(z, rel=1e-12)
+    assert (np.bincount(a.train_of, minlength=4) > 0).all()  # every train gets elements
+    assert a.objective == pytest.approx(float(A.objective_of(w, a.train_of)), rel=1e-12)
     assert a.objective >= a.bound * (1 - 1e-3) and a.bound >= a.objective

@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from marl_irs.assignment.base import BOUND_SLACK, StageLimits, served_by_train
+from marl_irs.assignment.bounds import prefix_sums
 from marl_irs.assignment.class_dp import two_class_bound
 from marl_irs.assignment.cpsat import deterministic_params, new_model, proof_gap
 from marl_irs.assignment.heuristics import local_search
@@ -153,12 +154,7 @@ def two_class_prefix_bound(
     sizes = np.diff(starts)
     order = (0, 1) if sizes[0] <= sizes[1] else (1, 0)  # the smaller class is the budget
     wc = np.minimum(w, ub)
-    prefix = []
-    for c in order:
-        top = -np.sort(-wc[starts[c] : starts[c + 1]], axis=0)  # [|c|, M], descending
-        prefix.append(
-            np.ascontiguousarray(np.vstack([np.zeros((1, w.shape[1])), np.cumsum(top, 0)]).T)
-        )
+    prefix = [prefix_sums(wc[starts[c] : starts[c + 1]])[1] for c in order]  # [M, |c| + 1]
     # ``lb`` a hair lower: an assignment's objective, summed in another order, may exceed
     # its counts' prefix sums by a rounding
     lo, hi, counts = two_class_bound(

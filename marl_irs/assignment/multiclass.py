@@ -86,12 +86,12 @@ def proof_segments(w: np.ndarray) -> np.ndarray:
     leaves every class bound loose; within one IRS the largest steps (the grid's row ends) are
     alike, so no few of them dominate. Any partition of the elements gives valid class
     bounds; this one only makes them tighter."""
-    a, b = w[1:], w[:-1]
-    top = np.maximum(a, b)
-    step = np.where(top > 0, np.abs(a - b) / np.where(top > 0, top, 1.0), 0.0).max(-1)
     coarse = class_segments(w)
     if coarse.size - 1 > MAX_CLASSES:  # no class structure for the class stage anyway
         return coarse
+    a, b = w[1:], w[:-1]
+    top = np.maximum(a, b)
+    step = np.where(top > 0, np.abs(a - b) / np.where(top > 0, top, 1.0), 0.0).max(-1)
     cuts = [coarse]
     room = MAX_CLASSES - (coarse.size - 1)
     for lo, hi in zip(coarse[:-1], coarse[1:]):
